@@ -74,12 +74,12 @@ def run_group(ctx: dict) -> dict[str, Result]:
         run(["avr-gcc", *AVR_FLAGS, str(ROOT / "bench/avr/horner_bench.c"), "-Wl,--gc-sections", "-o",
              str(horner)], "building the Horner baseline")
         h = _measure(cycles, horner)
-        per_joint = h["median"]
+        per_joint = h["tick"]["median"]
         res["avr_horner_float_per_joint"] = Result(
             per_joint,
             f"bench/avr/horner_bench.c, one joint: tau = t/T, q and v by Horner (derivative coefficients "
             f"precomputed), v scaled by 1/T, 11 float multiplications and 9 additions; {h['ticks']} evaluations "
-            f"over a segment, worst {h['worst']:,} (ARCHITECTURE.md noted about 2,450 for a similar loop)",
+            f"over a segment, worst {h['tick']['worst']:,} (ARCHITECTURE.md noted about 2,450 for a similar loop)",
             detail=h)
     except RuntimeError as e:
         res["avr_horner_float_per_joint"] = Result(None, _why(e))
@@ -95,10 +95,16 @@ def run_group(ctx: dict) -> dict[str, Result]:
             for key in ("median", "worst"):
                 res[f"avr_tick_j{joints}_{key}"] = Result(None, _why(e))
             continue
+        if r["faulted"]:
+            for key in ("median", "worst"):
+                res[f"avr_tick_j{joints}_{key}"] = Result(
+                    None, f"not measured: the arm faulted during the benchmark move (tick_bench.c), so the "
+                          f"ticks were those of a held arm", detail=r)
+            continue
         hz = _default_tick_hz(joints)
         base = f"{joints * per_joint:,} cycles ({joints} x float Horner)" if per_joint else "Horner baseline not run"
         for key in ("median", "worst"):
-            c = r[key]
+            c = r["amortised"][key]
             note = (f"CORE_JOINTS={joints}, {key} of {r['ticks']} ticks: {c / F_CPU * 1e6:,.0f} us at 16 MHz, "
                     f"{c / (F_CPU / TICK_HZ_TARGET):.0%} of a 1 kHz tick, {c / (F_CPU / hz):.0%} of the "
                     f"default {hz} Hz tick")

@@ -1,7 +1,9 @@
 /* AVR side of the control-tick benchmark: the real core, an ideal arm
  * (encoders read the reference), a multi-segment move. Each tick is framed
  * by writes to GPIOR0 (1 = start, 2 = end) that the simavr harness
- * (cycles.c) timestamps in CPU cycles; 0xFF ends the run. */
+ * (cycles.c) timestamps in CPU cycles; 0xFF ends the run. GPIOR1 flags a
+ * refused segment (0xEE) or an arm that faulted (0xEF: the figures would be
+ * those of a held arm, not of the move). */
 #include <avr/io.h>
 #include "core.h"
 #include "core_state.h"
@@ -37,8 +39,12 @@ int main(void)
 {
     uint32_t now = 0;
     core_init(now, 1);
+    /* the planner rests where the encoders read from the first tick on (a
+     * reference jumping from 0 there tripped the encoder-jump check) */
+    real_t mid[CORE_JOINTS];
     for (uint8_t j = 0; j < CORE_JOINTS; j++)
-        core_state.q_ref[j] = (joint_cfg[j].q_min + joint_cfg[j].q_max) / 2;
+        core_state.q_ref[j] = mid[j] = (joint_cfg[j].q_min + joint_cfg[j].q_max) / 2;
+    planner_rebase(mid);
     safety_hello();
     for (int i = 0; i < 20; i++)
         tick(&now, 0);
@@ -61,6 +67,7 @@ int main(void)
     planner_start();
     for (int i = 0; i < 1200 && planner_mode() != PLAN_IDLE; i++)
         tick(&now, 1);
+    if (core_state.state == ARM_FAULT || core_state.faults) GPIOR1 = 0xEF;
     GPIOR0 = 0xFF;
     for (;;) {}
 }
