@@ -342,3 +342,19 @@ def test_tick_never_commands_beyond_limits_or_speed(m, ops):
     for i in range(len(speed)):
         if i not in exempt:
             assert np.all(speed[i] <= a.vmax * (1 + 1e-4) + 1e-9), (i, speed[i] / a.vmax)
+
+
+def test_jump_bound_follows_a_changed_jump_speed(m):
+    """The per-joint jump bound is cached (safety.c); a new jump_speed takes
+    effect at the next tick, both ways."""
+    a = Arm(m)
+    a.enable()
+    j = 2
+    a.raw_override[j] = a.raw(j, a.q[j]) + 20       # a 20-count step at rest
+    a.lib.settings.jump_speed = 1000.0              # bound ~ 1000 rad/s * 5 ms / 5 mrad: never
+    a.tick(1)
+    assert not a.s.faults & F["ENC_JUMP"]
+    a.raw_override[j] -= 20                          # back: another 20 counts
+    a.lib.settings.jump_speed = 0.1                  # bound ~ 8 counts
+    a.tick(1)
+    assert a.s.faults & F["ENC_JUMP"] and a.s.fault_joint == j

@@ -18,5 +18,9 @@ real_t filter_update(avg_filter_t *f, uint16_t sample)
     f->head = (uint8_t)((f->head + 1) % CORE_FILTER_WINDOW);
     if (f->count < CORE_FILTER_WINDOW)
         f->count++;
+    /* a full window divides by a constant: a multiplication (an AVR float
+     * division costs ~500 cycles, five times a multiplication) */
+    if (f->count == CORE_FILTER_WINDOW)
+        return (real_t)f->sum * (real_t)(1.0 / CORE_FILTER_WINDOW);
     return (real_t)f->sum / (real_t)f->count;
 }

@@ -207,8 +207,26 @@ void safety_motion_done(void)
     goal_us = 0;
 }
 
+/* Counts an encoder may move in one tick (jump_speed for dt_us), kept per
+ * joint and recomputed only when what it depends on changed: a float
+ * division per joint and tick would cost ~500 AVR cycles each. */
+static real_t jump_bound(uint8_t j, uint32_t dt_us)
+{
+    static real_t bound[CORE_JOINTS], speed[CORE_JOINTS], scale[CORE_JOINTS];
+    static uint32_t dt[CORE_JOINTS];
+    const real_t s = settings.jump_speed, e = joint_cfg[j].enc_scale;
+    if (dt[j] != dt_us || speed[j] != s || scale[j] != e || !(bound[j] > 0)) {
+        dt[j] = dt_us;
+        speed[j] = s;
+        scale[j] = e;
+        bound[j] = s * (real_t)dt_us * 1e-6f / REAL_ABS(e) + JUMP_MARGIN;
+    }
+    return bound[j];
+}
+
 static void check_encoders(const core_inputs_t *in, uint32_t dt_us)
 {
+    const real_t dt_s = (real_t)dt_us * 1e-6f;
     for (uint8_t j = 0; j < CORE_JOINTS; j++) {
         const joint_config_t *c = &joint_cfg[j];
         uint16_t raw = in->enc_raw[j];
@@ -217,8 +235,8 @@ static void check_encoders(const core_inputs_t *in, uint32_t dt_us)
             safety_raise(cond, j, (real_t)raw, cond == FAULT_ENC_RAIL ? (real_t)(raw <= RAIL_LO ? RAIL_LO : RAIL_HI)
                                                                       : (real_t)(raw < c->enc_raw_min ? c->enc_raw_min : c->enc_raw_max));
         if (have_prev) {
-            real_t step = REAL_ABS((real_t)raw - (real_t)prev_raw[j]);
-            real_t bound = settings.jump_speed * (real_t)dt_us * 1e-6f / REAL_ABS(c->enc_scale) + JUMP_MARGIN;
+            const real_t step = (real_t)(raw > prev_raw[j] ? raw - prev_raw[j] : prev_raw[j] - raw);
+            const real_t bound = jump_bound(j, dt_us);
             if (step > bound)
                 safety_raise(FAULT_ENC_JUMP, j, step, bound);
         }
@@ -231,7 +249,7 @@ static void check_encoders(const core_inputs_t *in, uint32_t dt_us)
             frozen_travel[j] = 0;
         } else {
             frozen_us[j] += dt_us;
-            frozen_travel[j] += REAL_ABS(core_state.v_ref[j]) * (real_t)dt_us * 1e-6f;
+            frozen_travel[j] += REAL_ABS(core_state.v_ref[j]) * dt_s;
             real_t travel_bound = FROZEN_TRAVEL * REAL_ABS(c->enc_scale);
             if (settings.frozen_ms && frozen_travel[j] > travel_bound &&
                 frozen_us[j] > (uint32_t)settings.frozen_ms * 1000u)
