@@ -23,9 +23,9 @@
 #define CORE_LOADCELLS 3
 
 /* Default control rate, Hz (the period is 1e6 / rate us). The float tick
- * measured in simavr during a move (bench/RESULTS.md) takes 49 % (median) to
- * 68 % (worst) of a 200 Hz period for 3 joints at 16 MHz; 5 joints get
- * 100 Hz, where their worst tick (54 %) fits. */
+ * measured in simavr during a move (bench/RESULTS.md) takes 44 % (median) to
+ * 62 % (worst) of a 200 Hz period for 3 joints at 16 MHz; 5 joints get
+ * 100 Hz, where their worst tick (50 %) fits. */
 #ifndef CORE_TICK_HZ
 #if CORE_JOINTS > 3
 #define CORE_TICK_HZ 100

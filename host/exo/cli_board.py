@@ -150,9 +150,11 @@ class _Session:
 
 
     def _record_tail(self, seconds: float) -> None:
-        """Keep logging a little after a fault, so the log shows the arm at rest."""
+        """Keep logging a little after a fault, so the log shows the arm at rest:
+        `seconds` of board time from the first row in FAULT (not from when the
+        host got to it, which depends on how busy the host is)."""
         lg, arm = self.log, self.arm
-        lg.stop_after = lg.elapsed + seconds
+        lg.stop_after = (lg.fault_t if lg.fault_t is not None else lg.elapsed) + seconds
         try:
             lg.full.wait(seconds / max(arm.clock.rate, 1.0) + 1.0)
         except KeyboardInterrupt:

@@ -99,6 +99,7 @@ class TelemetryLog:
         self._recent_rows: collections.deque = collections.deque(maxlen=400)   # (seq, t)
         self.stop_after: float | None = None     # board s: rows after this are not written
         self.full = threading.Event()            # set once a frame beyond stop_after arrived
+        self.fault_t: float | None = None        # board s of the first row in FAULT
         self._recent_events: list[tuple[int, float | None, int, int]] = []
         if self.path.parent and not self.path.parent.exists():
             self.path.parent.mkdir(parents=True, exist_ok=True)
@@ -153,6 +154,8 @@ class TelemetryLog:
             row += [_num(v, "%.0f") for v in tel["u"]]
             row += [_num(v, "%.1f") for v in tel["force"]]
             row += [P.state_name(tel["state"]), "+".join(P.fault_names(tel["faults"]))]
+            if self.fault_t is None and row[-2] == "FAULT":
+                self.fault_t = self._t
             self._csv.writerow(row)
             self._f.flush()
             self.frames += 1
