@@ -27,7 +27,20 @@ FIGURES = {
     "plan_joints_median": Spec("Plan + encode a joint move, median", "ms", fmt="{:.3f}"),
     "plan_joints_p95": Spec("Plan + encode a joint move, 95th percentile", "ms", fmt="{:.3f}"),
     "ik_throughput": Spec("IK throughput (Exo3.ik, vectorised)", "points/s", fmt="{:,.0f}"),
+    "python_speed_ref": Spec("Machine speed reference: Python sum(range(10**6)), fastest of 5", "ms",
+                             fmt="{:.1f}"),
 }
+
+
+def _python_speed_ref() -> float:
+    """A fixed pure-Python loop, ms: the host figures above scale with it, so
+    runs on different machines can be compared (a ~20 ms machine is typical)."""
+    best = []
+    for _ in range(5):
+        t0 = time.perf_counter()
+        sum(range(10**6))
+        best.append(time.perf_counter() - t0)
+    return min(best) * 1e3
 
 
 def random_reaches(n: int, seed: int):
@@ -125,4 +138,8 @@ def run_group(ctx: dict) -> dict[str, Result]:
         IK_POINTS / min(best),
         f"Exo3.ik on {IK_POINTS:,} reachable points at once (forward kinematics of random joint angles), "
         f"fastest of {IK_REPEATS} runs")
+    res["python_speed_ref"] = Result(
+        _python_speed_ref(),
+        "a fixed pure-Python loop on this machine: the host timings above scale with it, so a missed time "
+        "can be told from a slow machine")
     return res
