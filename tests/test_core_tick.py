@@ -358,3 +358,23 @@ def test_jump_bound_follows_a_changed_jump_speed(m):
     a.lib.settings.jump_speed = 0.1                  # bound ~ 8 counts
     a.tick(1)
     assert a.s.faults & F["ENC_JUMP"] and a.s.fault_joint == j
+
+
+def test_same_fault_on_a_second_joint_switches_that_joint_off_too(m):
+    """A per-joint fault already latched by one joint (first cause wins the
+    report) must still switch off the next joint it happens to, and later
+    causes must not re-anchor a held arm at what a broken sensor reads."""
+    a = Arm(m)
+    a.enable()
+    a.raw_override[0] = a.cfg[0].enc_raw_max + 3
+    a.tick(1)
+    assert a.s.faults & F["ENC_RANGE"] and a.s.fault_joint == 0
+    held = [a.s.q_ref[j] for j in range(N)]
+    a.raw_override[2] = a.cfg[2].enc_raw_max + 3        # the same fault, another joint
+    rows = a.tick(20)                                     # the filter follows the bad reading
+    assert a.s.fault_joint == 0                           # the report keeps the first cause
+    assert all(r[3][2] == 0 for r in rows)                # joint 2 is off: no duty
+    a.raw_override[1] = 1                                 # a new cause (rail) on a third joint
+    a.tick(5)
+    assert a.s.faults & F["ENC_RAIL"]
+    assert [a.s.q_ref[j] for j in range(N)] == held       # nothing re-anchored at broken readings

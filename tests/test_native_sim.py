@@ -202,8 +202,9 @@ def test_closed_loop_move_reaches_its_target():
     """The firmware core closing the loop around the plant, through the real link."""
     link = pytest.importorskip("exo.link")
     import numpy as np
+    from exo import protocol as P
     deg = np.pi / 180
-    speed = 5.0
+    speed = 2.0    # the board's 500 ms host timeout is 250 ms of wall time: heartbeats survive a busy CI host
     with sim.start(speed=speed) as h:
         with link.Link(h.port, heartbeat=0.1 / speed) as arm:
             tel = arm.wait_telemetry(lambda t: t["state"] == 1, 3.0)     # enabled, idle
@@ -220,7 +221,7 @@ def test_closed_loop_move_reaches_its_target():
                     break
     q = np.array([r["q_meas"] for r in rows])
     q_ref = np.array([r["q_ref"] for r in rows])
-    assert rows[-1]["state"] == 1 and rows[-1]["faults"] == 0
+    assert rows[-1]["state"] == 1 and rows[-1]["faults"] == 0, P.fault_names(rows[-1]["faults"])
     assert np.all(np.abs(q[-1] - target) < 1 * deg), (q[-1] - target) / deg
     assert np.all(np.abs(q - q_ref) < 3 * deg)                 # within the path tolerance
     assert max(abs(f) for r in rows for f in r["force"]) < 10  # a small cuff force while moving

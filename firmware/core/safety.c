@@ -92,8 +92,14 @@ static void hold_where_measured(void)
 
 void safety_raise(uint16_t fault, uint8_t joint, real_t value, real_t bound)
 {
-    if (core_state.faults & fault)
-        return;                           /* already latched: first cause wins */
+    if (core_state.faults & fault) {
+        /* already latched: the first cause keeps the report, but the same
+         * fault on another joint still switches that joint off (it was left
+         * driven towards whatever its broken sensor read on the next hold) */
+        if ((fault & OFF_JOINT_FAULTS) && joint < CORE_JOINTS)
+            off_mask |= (uint8_t)(1u << joint);
+        return;
+    }
     int first = core_state.state != ARM_FAULT;
     core_state.faults |= fault;
     /* the event reports this fault; core_state keeps the first cause afterwards */
@@ -108,8 +114,8 @@ void safety_raise(uint16_t fault, uint8_t joint, real_t value, real_t bound)
         off_mask |= (uint8_t)(1u << joint);
     if (fault & FAULT_HOST_SILENT)
         planner_stop();                   /* smooth, then it rests (holds) */
-    else
-        hold_where_measured();
+    else if (first || planner_mode() != PLAN_IDLE)
+        hold_where_measured();            /* once: a held arm is not re-anchored by a later cause */
     goal_pending = 0;
     comms_send_event(EV_FAULT, fault);
     if (!first) {
