@@ -374,7 +374,10 @@ def test_same_fault_on_a_second_joint_switches_that_joint_off_too(m):
     rows = a.tick(20)                                     # the filter follows the bad reading
     assert a.s.fault_joint == 0                           # the report keeps the first cause
     assert all(r[3][2] == 0 for r in rows)                # joint 2 is off: no duty
-    a.raw_override[1] = 1                                 # a new cause (rail) on a third joint
-    a.tick(5)
-    assert a.s.faults & F["ENC_RAIL"]
-    assert [a.s.q_ref[j] for j in range(N)] == held       # nothing re-anchored at broken readings
+    a.raw_override[1] = a.raw(1, a.q[1]) + 2             # joint 1 drifts two counts (no fault of its own)
+    a.tick(20)
+    a.inp.cells_fresh = 0b111                             # then a new, hold-class cause
+    a.inp.cell_raw[1] = int(80.0 / a.lib.settings.cell_scale)
+    a.tick(1)
+    assert a.s.faults & F["FORCE"]
+    assert [a.s.q_ref[j] for j in range(N)] == held       # the held arm is not re-anchored

@@ -153,8 +153,9 @@ class TelemetryLog:
             row += [_num(v, "%.4f") for v in tel["q_ref"]]
             row += [_num(v, "%.0f") for v in tel["u"]]
             row += [_num(v, "%.1f") for v in tel["force"]]
-            row += [P.state_name(tel["state"]), "+".join(P.fault_names(tel["faults"]))]
-            if self.fault_t is None and row[-2] == "FAULT":
+            state = P.state_name(tel["state"])
+            row += [state, "+".join(P.fault_names(tel["faults"]))]
+            if self.fault_t is None and state == "FAULT":
                 self.fault_t = self._t
             self._csv.writerow(row)
             self._f.flush()
