@@ -1,4 +1,22 @@
+#include <string.h>
 #include "control.h"
+
+/* 1000 / v_max: per mille of full duty per rad/s. Kept per joint and
+ * recomputed only when v_max changes (an AVR float division is ~500 cycles,
+ * a multiplication ~150); keyed on the bits, so no float comparison either. */
+static real_t duty_per_speed(real_t v_max)
+{
+    static real_t key[CORE_JOINTS], value[CORE_JOINTS];
+    static uint8_t next;
+    for (uint8_t i = 0; i < CORE_JOINTS; i++)
+        if (memcmp(&key[i], &v_max, sizeof v_max) == 0)
+            return value[i];
+    const uint8_t i = next;
+    next = (uint8_t)((next + 1) % CORE_JOINTS);
+    key[i] = v_max;
+    value[i] = v_max > 0 ? 1000 / v_max : 0;
+    return value[i];
+}
 
 uint16_t control_servo_pulse(const joint_config_t *j, real_t q_ref)
 {
@@ -26,6 +44,6 @@ int16_t control_linear_duty(const joint_config_t *j, real_t q_ref, real_t v_ref,
     if (v_cmd)
         *v_cmd = v;
     /* duty is the fraction of full speed: the actuator runs at v_max at full duty */
-    real_t duty = j->v_max > 0 ? 1000.0f * v / j->v_max : 0;
+    real_t duty = v * duty_per_speed(j->v_max);
     return (int16_t)(duty >= 0 ? duty + 0.5f : duty - 0.5f);
 }

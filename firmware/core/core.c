@@ -20,8 +20,15 @@ static uint16_t telemetry_acc;    /* telemetry_hz accumulated per tick; a frame 
 
 uint32_t core_tick_period_us(void)
 {
-    uint16_t hz = settings.tick_hz ? settings.tick_hz : CORE_TICK_HZ;
-    return 1000000UL / hz;
+    /* recomputed only when the rate changes: a 32-bit division is ~600 AVR cycles */
+    static uint16_t hz;
+    static uint32_t period_us;
+    const uint16_t want = settings.tick_hz ? settings.tick_hz : CORE_TICK_HZ;
+    if (want != hz) {
+        hz = want;
+        period_us = 1000000UL / hz;
+    }
+    return period_us;
 }
 
 void core_init(uint32_t now_us, uint8_t reset_cause)

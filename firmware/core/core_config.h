@@ -39,11 +39,13 @@
 #ifdef CORE_REAL_DOUBLE
 typedef double real_t;
 #define REAL_SQRT(x) sqrt(x)
+#define REAL_ABS(x) __builtin_fabs(x)
 #else
 typedef float real_t;
 #define REAL_SQRT(x) sqrtf(x)
+/* clears the sign bit: no float comparison (~60 AVR cycles) */
+#define REAL_ABS(x) __builtin_fabsf(x)
 #endif
-#define REAL_ABS(x) ((x) < 0 ? -(x) : (x))
 
 #if CORE_JOINTS < 1 || CORE_JOINTS > CORE_MAX_JOINTS
 #error "CORE_JOINTS must be between 1 and CORE_MAX_JOINTS"

@@ -13,7 +13,10 @@ void quintic_eval_tau(const real_t c[6], real_t tau, real_t *q, real_t *d, real_
         }
         *s = 2 * p2;
     } else if (d) {
-        for (int k = 4; k >= 0; k--) {
+        /* the first step of the loop below done by hand: p1 starts at c[5] */
+        p1 = p;
+        p = p * tau + c[4];
+        for (int k = 3; k >= 0; k--) {
             p1 = p1 * tau + p;
             p = p * tau + c[k];
         }
