@@ -38,7 +38,7 @@ def _cdef(defines: list[str], header: Path) -> str:
 
 
 MOTION_MODULES = ("joint_config", "settings", "quintic", "segment_check", "planner", "filter", "control",
-                  "yield")
+                  "yield", "fixed", "joint_fx")
 
 
 def load_core(joints: int = 3, real: str = "double", extra_defines: tuple[str, ...] = (),

@@ -8,4 +8,6 @@
 #include "segment_check.h"
 #include "planner.h"
 #include "filter.h"
+#include "fixed.h"
+#include "joint_fx.h"
 #include "control.h"

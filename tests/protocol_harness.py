@@ -35,7 +35,7 @@ class Board:
         return self.lib.core_state
 
     def qref(self) -> np.ndarray:
-        return np.array([self.s.q_ref[j] for j in range(self.n)])
+        return np.array([self.lib.core_q_ref(j) for j in range(self.n)])
 
     def raw(self, j: int, q: float) -> int:
         c = self.lib.joint_cfg[j]

@@ -59,10 +59,10 @@ class Arm:
                 self.inp.enc_raw[j] = self.raw_override.get(j, self.raw(j, self.q[j]))
             self.lib.core_tick(self.now, self.inp, self.out)
             if self.follow and self.out.enable:
-                self.q = np.array([self.s.q_ref[j] for j in range(N)])
-            rec.append((np.array([self.s.q_ref[j] for j in range(N)]), self.s.state, self.out.enable,
+                self.q = np.array([self.lib.core_q_ref(j) for j in range(N)])
+            rec.append((np.array([self.lib.core_q_ref(j) for j in range(N)]), self.s.state, self.out.enable,
                         [self.out.duty[j] for j in range(N)], self.out.servo_us[0],
-                        np.array([self.s.q_meas[j] for j in range(N)])))
+                        np.array([self.lib.core_q_meas(j) for j in range(N)])))
             self.lib.core_tx(self.ffi.new("uint8_t[256]"), 256)   # drain replies/telemetry
         return rec
 
@@ -82,7 +82,7 @@ def test_boots_disabled_until_hello(m):
         assert state == DISABLED and enable == 0 and servo == 0 and duty == [0, 0, 0]
     a.enable()
     assert a.out.enable == 1 and a.out.servo_us[0] > 0
-    ref = np.array([a.s.q_ref[j] for j in range(N)])
+    ref = np.array([a.lib.core_q_ref(j) for j in range(N)])
     np.testing.assert_allclose(ref, a.q, atol=0.01)   # reference starts where the arm is
 
 
@@ -288,7 +288,7 @@ wild = st.one_of(st.floats(allow_nan=True, allow_infinity=True), st.floats(-4, 4
 def test_tick_never_commands_beyond_limits_or_speed(m, ops):
     a = Arm(m)
     a.enable()
-    refs = [np.array([a.s.q_ref[j] for j in range(N)])]
+    refs = [np.array([a.lib.core_q_ref(j) for j in range(N)])]
     exempt = set()   # steps where a clear or a hold re-anchored the reference at the measured position
     last_state = a.s.state
     for op, xs, ticks, raw in ops:
@@ -298,7 +298,7 @@ def test_tick_never_commands_beyond_limits_or_speed(m, ops):
             seg = a.ffi.new("segment_t *")
             seg.duration = xs[3]
             for j in range(N):
-                seg.c[j][0] = a.s.q_ref[j]
+                seg.c[j][0] = a.lib.core_q_ref(j)
                 for k in range(1, 6):
                     seg.c[j][k] = xs[(j + k) % 4]
             a.lib.planner_append(seg, a.ffi.new("uint8_t *"))
@@ -345,17 +345,18 @@ def test_tick_never_commands_beyond_limits_or_speed(m, ops):
 
 
 def test_jump_bound_follows_a_changed_jump_speed(m):
-    """The per-joint jump bound is cached (safety.c); a new jump_speed takes
-    effect at the next tick, both ways."""
+    """The per-joint jump bound is derived from the settings (joint_fx.c); a
+    new jump_speed set as a parameter takes effect at the next tick, both ways."""
     a = Arm(m)
     a.enable()
     j = 2
     a.raw_override[j] = a.raw(j, a.q[j]) + 20       # a 20-count step at rest
-    a.lib.settings.jump_speed = 1000.0              # bound ~ 1000 rad/s * 5 ms / 5 mrad: never
+    jump_speed = lambda v: a.lib.params_set(a.lib.PARAM_JUMP_SPEED, 0xFF, v, 1)
+    assert jump_speed(100.0) == 0                   # bound ~ 100 rad/s * 5 ms / 5 mrad: 100 counts
     a.tick(1)
     assert not a.s.faults & F["ENC_JUMP"]
     a.raw_override[j] -= 20                          # back: another 20 counts
-    a.lib.settings.jump_speed = 0.1                  # bound ~ 8 counts
+    assert jump_speed(0.5) == 0                      # bound ~ 8 counts
     a.tick(1)
     assert a.s.faults & F["ENC_JUMP"] and a.s.fault_joint == j
 
@@ -369,7 +370,7 @@ def test_same_fault_on_a_second_joint_switches_that_joint_off_too(m):
     a.raw_override[0] = a.cfg[0].enc_raw_max + 3
     a.tick(1)
     assert a.s.faults & F["ENC_RANGE"] and a.s.fault_joint == 0
-    held = [a.s.q_ref[j] for j in range(N)]
+    held = [a.lib.core_q_ref(j) for j in range(N)]
     a.raw_override[2] = a.cfg[2].enc_raw_max + 3        # the same fault, another joint
     rows = a.tick(20)                                     # the filter follows the bad reading
     assert a.s.fault_joint == 0                           # the report keeps the first cause
@@ -380,4 +381,4 @@ def test_same_fault_on_a_second_joint_switches_that_joint_off_too(m):
     a.inp.cell_raw[1] = int(80.0 / a.lib.settings.cell_scale)
     a.tick(1)
     assert a.s.faults & F["FORCE"]
-    assert [a.s.q_ref[j] for j in range(N)] == held       # the held arm is not re-anchored
+    assert [a.lib.core_q_ref(j) for j in range(N)] == held       # the held arm is not re-anchored

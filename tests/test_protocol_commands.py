@@ -353,11 +353,11 @@ def test_telemetry_carries_core_state(ready, m):
     assert t["t_us"] == s.now_us and t["state"] == s.state == MOVING and t["faults"] == s.faults
     assert t["queue_depth"] == ready.lib.planner_depth() and t["overruns"] == s.overruns
     for j in range(N):
-        assert t["q_meas"][j] == P.round_half_away(s.q_meas[j] * 1e4) / 1e4
-        assert t["q_ref"][j] == P.round_half_away(s.q_ref[j] * 1e4) / 1e4
-        assert t["u"][j] == P.round_half_away(s.u[j])
+        assert t["q_meas"][j] == P.round_half_away(ready.lib.core_q_meas(j) * 1e4) / 1e4
+        assert t["q_ref"][j] == P.round_half_away(ready.lib.core_q_ref(j) * 1e4) / 1e4
+        assert t["u"][j] == s.u[j]
     for i in range(3):
-        assert t["force"][i] == P.round_half_away(s.force[i] * 10) / 10
+        assert t["force"][i] == P.round_half_away(ready.lib.core_force(i) * 10) / 10
 
 
 def test_telemetry_dropped_when_the_line_is_full_skips_seq(ready):

@@ -582,7 +582,7 @@ def test_encoder_jump_turns_that_joint_off_in_the_same_tick(tmp_path):
         run.moving_until(T_FAULT)
         ev = run.fault_reported(F["ENC_JUMP"], 2, T_FAULT, run.tick_us * 1e-6)
         jump = run.arm.param("jump_speed") * run.tick_us * 1e-6 / abs(run.cfg[2]["enc_scale"]) + 8
-        assert ev["bound"] == pytest.approx(jump, rel=1e-4)
+        assert ev["bound"] == math.floor(jump)         # steps are whole counts: the bound applied
         assert ev["value"] == pytest.approx(10 * DEG / abs(run.cfg[2]["enc_scale"]), abs=1.5)
         k = run.first_fault_row()
         assert all(r["u"][2] == 0 for r in run.rows[k:])
@@ -913,7 +913,7 @@ def test_every_fault_event_describes_its_own_fault():
     assert faults[0]["detail"] == F["ENC_RAIL"] and set(by) == {F["ENC_RAIL"], F["ENC_JUMP"], F["LIMIT"]}
     assert by[F["ENC_RAIL"]]["value"] == 0 and by[F["ENC_RAIL"]]["bound"] == 2             # counts
     jump = lib.settings.jump_speed * lib.core_tick_period_us() * 1e-6 / cfg[1].enc_scale + 8
-    assert by[F["ENC_JUMP"]]["value"] > 400 and by[F["ENC_JUMP"]]["bound"] == pytest.approx(jump)  # counts
+    assert by[F["ENC_JUMP"]]["value"] > 400 and by[F["ENC_JUMP"]]["bound"] == math.floor(jump)  # counts
     assert by[F["LIMIT"]]["value"] < cfg[1].q_min - 0.03                                    # rad
     assert by[F["LIMIT"]]["bound"] == pytest.approx(cfg[1].q_min - 2 * DEG)              # where it trips
     assert all(e["joint"] == 1 for e in faults)

@@ -7,6 +7,7 @@
 #include <avr/io.h>
 #include "core.h"
 #include "core_state.h"
+#include "fixed.h"
 #include "joint_config.h"
 #include "planner.h"
 #include "quintic.h"
@@ -25,7 +26,7 @@ static void tick(uint32_t *now, uint8_t mark)
 {
     for (uint8_t j = 0; j < CORE_JOINTS; j++) {
         const joint_config_t *c = &joint_cfg[j];
-        in.enc_raw[j] = (uint16_t)((core_state.q_ref[j] - c->enc_offset) / c->enc_scale + 0.5f);
+        in.enc_raw[j] = (uint16_t)((core_q_ref(j) - c->enc_offset) / c->enc_scale + 0.5f);
     }
     *now += core_tick_period_us();
     if (mark) GPIOR0 = 1;
@@ -43,8 +44,10 @@ int main(void)
      * reference jumping from 0 there tripped the encoder-jump check) */
     real_t mid[CORE_JOINTS];
     for (uint8_t j = 0; j < CORE_JOINTS; j++)
-        core_state.q_ref[j] = mid[j] = (joint_cfg[j].q_min + joint_cfg[j].q_max) / 2;
+        mid[j] = (joint_cfg[j].q_min + joint_cfg[j].q_max) / 2;
     planner_rebase(mid);
+    for (uint8_t j = 0; j < CORE_JOINTS; j++)
+        core_state.q_ref_fx[j] = fx_from_real(mid[j]);
     safety_hello();
     for (int i = 0; i < 20; i++)
         tick(&now, 0);

@@ -52,6 +52,14 @@ uint8_t board_estop_tripped(void);
 void board_led(uint8_t pattern, uint32_t now_ms);
 void board_scope(uint8_t on);
 
+/* board_uart.c: the host link. read and write never wait: read returns the
+ * bytes received so far (up to max), write takes at most board_uart_room(). */
+void board_uart_init(uint32_t baud);
+uint8_t board_uart_read(uint8_t *buf, uint8_t max);
+uint8_t board_uart_pending(void);
+uint8_t board_uart_room(void);
+void board_uart_write(const uint8_t *buf, uint8_t n);
+
 /* board_stack.c: a slice of the scan of the painted stack; returns the
  * high-water mark in bytes when a scan completes, else 0. */
 uint16_t board_stack_scan(void);

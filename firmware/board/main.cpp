@@ -77,9 +77,7 @@ static void run_tick(uint8_t periods)
 static void serial_rx(void)
 {
     uint8_t buf[32];
-    uint8_t n = 0;
-    while (n < sizeof buf && Serial.available() > 0)
-        buf[n++] = (uint8_t)Serial.read();
+    uint8_t n = board_uart_read(buf, sizeof buf);
     if (n) {
         BOARD_MARK(BOARD_MARK_RX);
         core_rx(buf, n, micros());
@@ -89,14 +87,14 @@ static void serial_rx(void)
 
 static void serial_tx(void)
 {
-    int room = Serial.availableForWrite();   /* writing no more than this never blocks */
-    if (room <= 0)
+    uint8_t room = board_uart_room();   /* writing no more than this never blocks */
+    if (room == 0)
         return;
     uint8_t buf[32];
     BOARD_MARK(BOARD_MARK_TX);
-    size_t n = core_tx(buf, room < (int)sizeof buf ? (size_t)room : sizeof buf);
+    size_t n = core_tx(buf, room < sizeof buf ? room : sizeof buf);
     if (n)
-        Serial.write(buf, n);
+        board_uart_write(buf, (uint8_t)n);
     BOARD_MARK(BOARD_MARK_IDLE);
 }
 
@@ -115,7 +113,7 @@ static void board_yield(void)
 
 static void idle(void)
 {
-    if (board_cells_busy() || Serial.available() > 0)
+    if (board_cells_busy() || board_uart_pending())
         return;
     set_sleep_mode(SLEEP_MODE_IDLE);
     cli();
@@ -135,7 +133,7 @@ void setup()
     board_panel_init();
     board_cells_init();
     board_adc_init();
-    Serial.begin(BOARD_BAUD);
+    board_uart_init(BOARD_BAUD);
     core_init(micros(), board_reset_flags & 0x0F);
     core_set_yield(board_yield);
     period_us = core_tick_period_us();

@@ -91,12 +91,12 @@ void commands_build_telemetry(proto_telemetry_t *m)
     m->queue_depth = planner_depth();
     m->overruns = core_state.overruns;
     for (uint8_t j = 0; j < CORE_JOINTS; j++) {
-        m->q_meas[j] = core_state.q_meas[j];
-        m->q_ref[j] = core_state.q_ref[j];
+        m->q_meas[j] = core_q_meas(j);
+        m->q_ref[j] = core_q_ref(j);
         m->u[j] = core_state.u[j];
     }
     for (uint8_t i = 0; i < CORE_LOADCELLS; i++)
-        m->force[i] = core_state.force[i];
+        m->force[i] = core_force(i);
 }
 
 void comms_send_event(uint8_t kind, uint16_t detail)

@@ -1,49 +1,42 @@
-#include <string.h>
 #include "control.h"
+#include "fixed.h"
 
-/* 1000 / v_max: per mille of full duty per rad/s. Kept per joint and
- * recomputed only when v_max changes (an AVR float division is ~500 cycles,
- * a multiplication ~150); keyed on the bits, so no float comparison either. */
-static real_t duty_per_speed(real_t v_max)
+uint16_t control_servo_pulse(const joint_config_t *c, const joint_fx_t *f, int32_t q_ref)
 {
-    static real_t key[CORE_JOINTS], value[CORE_JOINTS];
-    static uint8_t next;
-    for (uint8_t i = 0; i < CORE_JOINTS; i++)
-        if (memcmp(&key[i], &v_max, sizeof v_max) == 0)
-            return value[i];
-    const uint8_t i = next;
-    next = (uint8_t)((next + 1) % CORE_JOINTS);
-    key[i] = v_max;
-    value[i] = v_max > 0 ? 1000 / v_max : 0;
-    return value[i];
+    /* us * 2^16: the calibration's gain and centre (joint_fx.c) */
+    int32_t us = f->offset + fx_mul(q_ref, f->gain);
+    const int32_t lo = (int32_t)c->servo_min_us << 16, hi = (int32_t)c->servo_max_us << 16;
+    if (us < lo)
+        us = lo;
+    if (us > hi)
+        us = hi;
+    return (uint16_t)((us + 0x8000) >> 16);
 }
 
-uint16_t control_servo_pulse(const joint_config_t *j, real_t q_ref)
+static int32_t bounded(int32_t x)
 {
-    real_t us = j->servo_center_us + j->servo_us_per_rad * q_ref;
-    if (!(us >= j->servo_min_us))   /* also catches NaN */
-        us = j->servo_min_us;
-    if (us > j->servo_max_us)
-        us = j->servo_max_us;
-    return (uint16_t)(us + 0.5f);
+    const int32_t lim = 32L << FX_BITS;   /* 2^29 */
+    return x > lim ? lim : x < -lim ? -lim : x;
 }
 
-int16_t control_linear_duty(const joint_config_t *j, real_t q_ref, real_t v_ref,
-                            real_t q_meas, real_t *v_cmd)
+int16_t control_linear_duty(const joint_fx_t *f, int32_t q_ref, int32_t v_ref, int32_t q_meas,
+                            int32_t *v_cmd)
 {
-    real_t err = q_ref - q_meas;
-    if (err < j->deadband && err > -j->deadband)
+    int32_t err = (int32_t)((uint32_t)q_ref - (uint32_t)q_meas);
+    if ((q_ref ^ q_meas) < 0 && (err ^ q_ref) < 0)   /* overflowed: saturate */
+        err = q_ref < 0 ? INT32_MIN : INT32_MAX;
+    if (err < f->deadband && err > -f->deadband)
         err = 0;
-    real_t v = v_ref + j->kp * err;
-    if (!(v == v))                  /* NaN: command nothing */
-        v = 0;
-    if (v > j->v_max)
-        v = j->v_max;
-    if (v < -j->v_max)
-        v = -j->v_max;
+    /* saturating: both terms cut at 32 rad/s (above any v_max) cannot overflow the sum */
+    int32_t v = bounded(v_ref) + bounded(fx_mul(f->gain, err));
+    if (v > f->v_max)
+        v = f->v_max;
+    if (v < -f->v_max)
+        v = -f->v_max;
     if (v_cmd)
         *v_cmd = v;
-    /* duty is the fraction of full speed: the actuator runs at v_max at full duty */
-    real_t duty = v * duty_per_speed(j->v_max);
-    return (int16_t)(duty >= 0 ? duty + 0.5f : duty - 0.5f);
+    /* duty is the fraction of full speed: the actuator runs at v_max at full
+     * duty (per mille * 2^8, rounded half away from zero) */
+    const int32_t d = fx_mul(v, f->offset);
+    return (int16_t)(d >= 0 ? (d + 128) >> 8 : -((-d + 128) >> 8));
 }

@@ -8,7 +8,9 @@
 #include "control.h"
 #include "events.h"
 #include "filter.h"
+#include "fixed.h"
 #include "joint_config.h"
+#include "joint_fx.h"
 #include "params.h"
 #include "planner.h"
 #include "safety.h"
@@ -20,16 +22,13 @@ static uint16_t telemetry_acc;    /* telemetry_hz accumulated per tick; a frame 
 
 uint32_t core_tick_period_us(void)
 {
-    /* recomputed only when the rate changes: a 32-bit division is ~600 AVR cycles */
-    static uint16_t hz;
-    static uint32_t period_us;
-    const uint16_t want = settings.tick_hz ? settings.tick_hz : CORE_TICK_HZ;
-    if (want != hz) {
-        hz = want;
-        period_us = 1000000UL / hz;
-    }
-    return period_us;
+    core_config_derive();
+    return settings_fx.tick_us;
 }
+
+real_t core_q_meas(uint8_t j) { return fx_to_real(core_state.q_meas_fx[j]); }
+real_t core_q_ref(uint8_t j) { return fx_to_real(core_state.q_ref_fx[j]); }
+real_t core_force(uint8_t i) { return (real_t)core_state.cell_raw[i] * settings.cell_scale; }
 
 void core_init(uint32_t now_us, uint8_t reset_cause)
 {
@@ -37,6 +36,8 @@ void core_init(uint32_t now_us, uint8_t reset_cause)
     joint_config_reset();
     settings_reset();
     params_load_or_defaults();
+    core_config_changed();
+    core_config_derive();
     core_state.now_us = now_us;
     core_state.last_rx_us = now_us;
     core_state.reset_cause = reset_cause;
@@ -49,20 +50,17 @@ void core_init(uint32_t now_us, uint8_t reset_cause)
     safety_init((reset_cause & 0x08) ? FAULT_WATCHDOG : 0);
 }
 
-static void clamp_reference(void)
+/* The planner's reference in the tick's units. Defence in depth: validated
+ * segments never leave the limits, but the reference handed to the
+ * controllers is clamped all the same (NaN converts to the lower bound). */
+static void take_reference(const real_t q[], const real_t v[])
 {
-    /* Defence in depth: validated segments never leave the limits, but the
-     * reference handed to the controllers is clamped all the same. */
     for (uint8_t j = 0; j < CORE_JOINTS; j++) {
-        const joint_config_t *c = &joint_cfg[j];
-        if (!(core_state.q_ref[j] >= c->q_min))
-            core_state.q_ref[j] = c->q_min;
-        if (core_state.q_ref[j] > c->q_max)
-            core_state.q_ref[j] = c->q_max;
-        if (!(core_state.v_ref[j] >= -c->v_max))
-            core_state.v_ref[j] = -c->v_max;
-        if (core_state.v_ref[j] > c->v_max)
-            core_state.v_ref[j] = c->v_max;
+        const joint_fx_t *f = &joint_fx[j];
+        int32_t x = fx_from_real(q[j]);
+        core_state.q_ref_fx[j] = x < f->q_min ? f->q_min : x > f->q_max ? f->q_max : x;
+        x = v ? fx_from_real(v[j]) : 0;
+        core_state.v_ref_fx[j] = x < -f->v_max ? -f->v_max : x > f->v_max ? f->v_max : x;
     }
 }
 
@@ -77,12 +75,12 @@ static void drive(core_outputs_t *out)
         out->duty[j] = 0;
         if (c->actuator == ACTUATOR_SERVO) {
             if (on)
-                out->servo_us[j] = control_servo_pulse(c, core_state.q_ref[j]);
-            core_state.u[j] = out->servo_us[j];
+                out->servo_us[j] = control_servo_pulse(c, &joint_fx[j], core_state.q_ref_fx[j]);
+            core_state.u[j] = (int16_t)out->servo_us[j];
         } else {
             if (on)
-                out->duty[j] = control_linear_duty(c, core_state.q_ref[j], core_state.v_ref[j],
-                                                   core_state.q_meas[j], 0);
+                out->duty[j] = control_linear_duty(&joint_fx[j], core_state.q_ref_fx[j],
+                                                   core_state.v_ref_fx[j], core_state.q_meas_fx[j], 0);
             core_state.u[j] = out->duty[j];
         }
     }
@@ -92,29 +90,34 @@ static void drive(core_outputs_t *out)
 
 void core_tick(uint32_t now_us, const core_inputs_t *in, core_outputs_t *out)
 {
-    const uint32_t dt = core_tick_period_us();
+    const uint32_t dt = core_tick_period_us();   /* derives changed configuration first */
     core_state.now_us = now_us;
     core_state.ticks++;
     for (uint8_t j = 0; j < CORE_JOINTS; j++) {
-        real_t counts = filter_update(&enc_filter[j], in->enc_raw[j]);
-        core_state.q_meas[j] = joint_cfg[j].enc_offset + joint_cfg[j].enc_scale * counts;
+        /* offset + scale * mean (joint_fx.h scales enc_k by 2^10) */
+        const uint16_t sum = filter_update(&enc_filter[j], in->enc_raw[j]);
+        core_state.q_meas_fx[j] = joint_fx[j].enc_off + fx_mul_count(joint_fx[j].enc_k, sum);
     }
     for (uint8_t i = 0; i < CORE_LOADCELLS; i++)
         if (in->cells_fresh & (1u << i))
-            core_state.force[i] = (real_t)in->cell_raw[i] * settings.cell_scale;
+            core_state.cell_raw[i] = in->cell_raw[i];
 
-    planner_step(dt, core_state.q_ref, core_state.v_ref);
+    real_t q[CORE_JOINTS], v[CORE_JOINTS];
+    planner_step(dt, q, v);
     if (planner_take_done()) {
         comms_send_event(EV_MOTION_DONE, 0);
         safety_motion_done();
     }
-    safety_tick(in, dt);
+    take_reference(q, v);
     /* a fault may have frozen the reference this tick */
-    planner_state(core_state.q_ref, 0, 0);
-    if (planner_mode() == PLAN_HOLDING || planner_mode() == PLAN_IDLE)
+    if (safety_tick(in, dt)) {
+        planner_state(q, 0, 0);
+        const uint8_t moving = planner_mode() == PLAN_RUNNING || planner_mode() == PLAN_STOPPING;
+        take_reference(q, moving ? v : 0);
+    } else if (planner_mode() == PLAN_HOLDING || planner_mode() == PLAN_IDLE) {
         for (uint8_t j = 0; j < CORE_JOINTS; j++)
-            core_state.v_ref[j] = 0;
-    clamp_reference();
+            core_state.v_ref_fx[j] = 0;
+    }
     drive(out);
 
     if (settings.telemetry_hz) {

@@ -14,11 +14,12 @@ typedef struct {
     uint8_t  fault_joint;            /* joint of the first joint-specific fault, 0xFF none */
     real_t   fault_value;            /* the measured value that raised it (rad, rad/s, N, ...) */
     real_t   fault_bound;            /* the bound it crossed */
-    real_t   q_meas[CORE_JOINTS];    /* filtered encoder angle, rad */
-    real_t   q_ref[CORE_JOINTS];     /* reference position, rad */
-    real_t   v_ref[CORE_JOINTS];     /* reference velocity, rad/s */
-    real_t   u[CORE_JOINTS];         /* command: servo pulse us, or linear duty per mille */
-    real_t   force[CORE_LOADCELLS];  /* cuff forces, N */
+    /* the tick's integers (fixed.h units; core_q_meas() etc. give rad) */
+    int32_t  q_meas_fx[CORE_JOINTS]; /* filtered encoder angle, rad */
+    int32_t  q_ref_fx[CORE_JOINTS];  /* reference position, rad */
+    int32_t  v_ref_fx[CORE_JOINTS];  /* reference velocity, rad/s */
+    int16_t  u[CORE_JOINTS];         /* command: servo pulse us, or linear duty per mille */
+    int32_t  cell_raw[CORE_LOADCELLS]; /* last load-cell readings, counts (force = cell_scale * raw) */
     uint16_t overruns;               /* ticks that started late, count */
     uint16_t stack_peak;             /* stack high-water mark from the board, bytes */
     uint8_t  reset_cause;            /* as given to core_init */
@@ -27,5 +28,10 @@ typedef struct {
 } core_state_t;
 
 extern core_state_t core_state;
+
+/* The same in SI units, for the slow paths (reports, replanning): rad, rad/s, N. */
+real_t core_q_meas(uint8_t j);
+real_t core_q_ref(uint8_t j);
+real_t core_force(uint8_t i);
 
 #endif

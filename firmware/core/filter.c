@@ -9,18 +9,17 @@ void filter_reset(avg_filter_t *f)
     f->count = 0;
 }
 
-real_t filter_update(avg_filter_t *f, uint16_t sample)
+uint16_t filter_update(avg_filter_t *f, uint16_t sample)
 {
     /* Running sum: subtract the sample leaving the window, add the new one. */
     f->sum += sample;
     f->sum -= f->buf[f->head];
     f->buf[f->head] = sample;
     f->head = (uint8_t)((f->head + 1) % CORE_FILTER_WINDOW);
-    if (f->count < CORE_FILTER_WINDOW)
+    if (f->count < CORE_FILTER_WINDOW) {
         f->count++;
-    /* a full window divides by a constant: a multiplication (an AVR float
-     * division costs ~500 cycles, five times a multiplication) */
-    if (f->count == CORE_FILTER_WINDOW)
-        return (real_t)f->sum * (real_t)(1.0 / CORE_FILTER_WINDOW);
-    return (real_t)f->sum / (real_t)f->count;
+        /* filling up (the first ticks after reset): a division, rounded */
+        return (uint16_t)(((uint32_t)f->sum * CORE_FILTER_WINDOW + f->count / 2) / f->count);
+    }
+    return f->sum;
 }

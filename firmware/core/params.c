@@ -5,6 +5,7 @@
 #include "joint_config.h"
 #include "persist.h"
 #include "settings.h"
+#include "joint_fx.h"
 #include "status.h"
 
 /* Telemetry may use at most this share of the line (per cent), leaving room
@@ -34,6 +35,7 @@ static real_t read_field(const proto_param_desc_t *d, uint8_t joint)
 
 static void write_field(const proto_param_desc_t *d, uint8_t joint, real_t value)
 {
+    core_config_changed();
     void *p = field(d, joint);
     if (d->flags & PARAM_F_U16) {
         uint16_t v = (uint16_t)value;
@@ -93,6 +95,7 @@ void params_defaults(void)
 {
     joint_config_reset();
     settings_reset();
+    core_config_changed();
 }
 
 static uint8_t lookup(uint8_t id, uint8_t joint, proto_param_desc_t *d)
@@ -223,6 +226,7 @@ uint8_t params_unpack(const uint8_t *blob, uint16_t len)
     if (params_check_all() != ST_OK) {
         memcpy(joint_cfg, keep_joints, sizeof keep_joints);
         settings = keep_settings;
+        core_config_changed();
         return PARAMS_INVALID;
     }
     return PARAMS_LOADED;

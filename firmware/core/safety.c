@@ -11,17 +11,17 @@
 #include "core_state.h"
 #include "comms.h"
 #include "events.h"
+#include "fixed.h"
 #include "joint_config.h"
+#include "joint_fx.h"
 #include "planner.h"
 #include "settings.h"
 #include "status.h"
 
 #define RAIL_LO 2              /* counts: at or below, the wire is open or shorted */
 #define RAIL_HI 1021
-#define JUMP_MARGIN 8          /* counts of noise allowed on top of the jump speed */
 #define FROZEN_MIN_CHANGE 1    /* counts: any change proves the encoder is alive */
-#define FROZEN_TRAVEL 6        /* counts of reference travel without that change: frozen */
-#define LIMIT_MARGIN (2.0f * 0.017453293f) /* rad (2 deg) beyond a limit before FAULT_LIMIT */
+#define LIMIT_MARGIN_FX ((int32_t)(SAFETY_LIMIT_MARGIN * FX_ONE + 0.5f))
 #define SPEED_WINDOW_US 250000u/* window of the measured-speed estimate */
 #define SPEED_FACTOR 1.5f      /* measured speed above this times v_max is over-speed */
 #define OVERRUN_BURST 4        /* periods missed at once (a 20 ms stall at 200 Hz): FAULT_OVERRUN */
@@ -38,8 +38,9 @@ static uint16_t prev_raw[CORE_JOINTS];
 static uint8_t have_prev;
 static uint16_t frozen_anchor[CORE_JOINTS];
 static uint32_t frozen_us[CORE_JOINTS];
-static real_t frozen_travel[CORE_JOINTS];  /* reference travel since the last change, rad */
-static real_t speed_q[CORE_JOINTS];  /* q_meas at the start of the speed window */
+static int32_t frozen_travel[CORE_JOINTS]; /* reference travel since the last change (fixed.h) */
+static int32_t speed_q[CORE_JOINTS]; /* q_meas at the start of the speed window (fixed.h) */
+static uint8_t touched;              /* the planner was changed this tick */
 static uint32_t speed_us;            /* time into the speed window */
 static uint8_t goal_pending;
 static uint32_t goal_us;
@@ -85,9 +86,18 @@ static void hold_where_measured(void)
     planner_state(hold, 0, 0);
     for (uint8_t j = 0; j < CORE_JOINTS; j++)
         if (!(off_mask & (1u << j)))
-            hold[j] = core_state.q_meas[j];
+            hold[j] = core_q_meas(j);
     planner_abort();
     planner_rebase(hold);
+}
+
+/* The planner rests where the encoders read. */
+static void rebase_measured(void)
+{
+    real_t q[CORE_JOINTS];
+    for (uint8_t j = 0; j < CORE_JOINTS; j++)
+        q[j] = core_q_meas(j);
+    planner_rebase(q);
 }
 
 void safety_raise(uint16_t fault, uint8_t joint, real_t value, real_t bound)
@@ -101,6 +111,7 @@ void safety_raise(uint16_t fault, uint8_t joint, real_t value, real_t bound)
         return;
     }
     int first = core_state.state != ARM_FAULT;
+    touched = 1;
     core_state.faults |= fault;
     /* the event reports this fault; core_state keeps the first cause afterwards */
     uint8_t first_joint = core_state.fault_joint;
@@ -138,8 +149,14 @@ static uint16_t encoder_condition(uint8_t j, uint16_t raw)
 
 static int outside_limits(uint8_t j)
 {
-    return core_state.q_meas[j] < joint_cfg[j].q_min - LIMIT_MARGIN ||
-           core_state.q_meas[j] > joint_cfg[j].q_max + LIMIT_MARGIN;
+    return core_state.q_meas_fx[j] < joint_fx[j].q_min - LIMIT_MARGIN_FX ||
+           core_state.q_meas_fx[j] > joint_fx[j].q_max + LIMIT_MARGIN_FX;
+}
+
+static int force_over(uint8_t i)
+{
+    const int32_t r = core_state.cell_raw[i];
+    return r > settings_fx.cell_limit || r < -settings_fx.cell_limit;
 }
 
 static uint8_t last_estop;
@@ -157,7 +174,7 @@ static uint16_t persistent_causes(void)
             c |= FAULT_LIMIT;
     }
     for (uint8_t i = 0; i < CORE_LOADCELLS; i++)
-        if (REAL_ABS(core_state.force[i]) > settings.force_limit)
+        if (force_over(i))
             c |= FAULT_FORCE;
     return c;
 }
@@ -177,7 +194,7 @@ uint8_t safety_clear(void)
         return ST_FAULT_ACTIVE;
     uint16_t was = core_state.faults;
     planner_abort();
-    planner_rebase(core_state.q_meas);   /* reference = where the arm is: nothing jumps */
+    rebase_measured();                   /* reference = where the arm is: nothing jumps */
     core_state.faults = 0;
     core_state.fault_joint = 0xFF;
     off_mask = 0;
@@ -186,7 +203,7 @@ uint8_t safety_clear(void)
     for (uint8_t j = 0; j < CORE_JOINTS; j++) {
         frozen_us[j] = 0;
         frozen_travel[j] = 0;
-        speed_q[j] = core_state.q_meas[j];
+        speed_q[j] = core_state.q_meas_fx[j];
     }
     comms_send_event(EV_CLEARED, was);
     set_state(ARM_IDLE);
@@ -213,38 +230,21 @@ void safety_motion_done(void)
     goal_us = 0;
 }
 
-/* Counts an encoder may move in one tick (jump_speed for dt_us), kept per
- * joint and recomputed only when what it depends on changed: a float
- * division per joint and tick would cost ~500 AVR cycles each. */
-static real_t jump_bound(uint8_t j, uint32_t dt_us)
+static void check_encoders(const core_inputs_t *in)
 {
-    static real_t bound[CORE_JOINTS], speed[CORE_JOINTS], scale[CORE_JOINTS];
-    static uint32_t dt[CORE_JOINTS];
-    const real_t s = settings.jump_speed, e = joint_cfg[j].enc_scale;
-    if (dt[j] != dt_us || speed[j] != s || scale[j] != e || !(bound[j] > 0)) {
-        dt[j] = dt_us;
-        speed[j] = s;
-        scale[j] = e;
-        bound[j] = s * (real_t)dt_us * 1e-6f / REAL_ABS(e) + JUMP_MARGIN;
-    }
-    return bound[j];
-}
-
-static void check_encoders(const core_inputs_t *in, uint32_t dt_us)
-{
-    const real_t dt_s = (real_t)dt_us * 1e-6f;
     for (uint8_t j = 0; j < CORE_JOINTS; j++) {
         const joint_config_t *c = &joint_cfg[j];
+        const joint_fx_t *f = &joint_fx[j];
         uint16_t raw = in->enc_raw[j];
         uint16_t cond = encoder_condition(j, raw);
         if (cond)
             safety_raise(cond, j, (real_t)raw, cond == FAULT_ENC_RAIL ? (real_t)(raw <= RAIL_LO ? RAIL_LO : RAIL_HI)
                                                                       : (real_t)(raw < c->enc_raw_min ? c->enc_raw_min : c->enc_raw_max));
         if (have_prev) {
-            const real_t step = (real_t)(raw > prev_raw[j] ? raw - prev_raw[j] : prev_raw[j] - raw);
-            const real_t bound = jump_bound(j, dt_us);
-            if (step > bound)
-                safety_raise(FAULT_ENC_JUMP, j, step, bound);
+            /* f->jump: the counts jump_speed allows in one tick, plus noise (joint_fx.c) */
+            const uint16_t step = raw > prev_raw[j] ? raw - prev_raw[j] : prev_raw[j] - raw;
+            if (step > f->jump)
+                safety_raise(FAULT_ENC_JUMP, j, step, f->jump);
         }
         /* frozen: the reference travelled several counts (for at least frozen_ms)
          * and the reading never changed. A stalled joint looks the same. */
@@ -254,17 +254,21 @@ static void check_encoders(const core_inputs_t *in, uint32_t dt_us)
             frozen_us[j] = 0;
             frozen_travel[j] = 0;
         } else {
-            frozen_us[j] += dt_us;
-            frozen_travel[j] += REAL_ABS(core_state.v_ref[j]) * dt_s;
-            real_t travel_bound = FROZEN_TRAVEL * REAL_ABS(c->enc_scale);
-            if (settings.frozen_ms && frozen_travel[j] > travel_bound &&
-                frozen_us[j] > (uint32_t)settings.frozen_ms * 1000u)
-                safety_raise(FAULT_ENC_FROZEN, j, frozen_travel[j], travel_bound);
+            frozen_us[j] += settings_fx.tick_us;
+            const int32_t v = core_state.v_ref_fx[j];
+            frozen_travel[j] += fx_mul(v < 0 ? -v : v, (int32_t)settings_fx.dt);
+            if (settings_fx.frozen_us && frozen_travel[j] > f->travel && frozen_us[j] > settings_fx.frozen_us)
+                safety_raise(FAULT_ENC_FROZEN, j, fx_to_real(frozen_travel[j]), fx_to_real(f->travel));
         }
         prev_raw[j] = raw;
         last_raw[j] = raw;
     }
     have_prev = 1;
+}
+
+static int32_t distance(int32_t a, int32_t b)
+{
+    return a > b ? a - b : b - a;
 }
 
 static void check_motion(uint32_t dt_us)
@@ -273,24 +277,26 @@ static void check_motion(uint32_t dt_us)
     for (uint8_t j = 0; j < CORE_JOINTS; j++) {
         const joint_config_t *c = &joint_cfg[j];
         if (outside_limits(j))
-            safety_raise(FAULT_LIMIT, j, core_state.q_meas[j],
-                         core_state.q_meas[j] < c->q_min ? c->q_min - LIMIT_MARGIN : c->q_max + LIMIT_MARGIN);
+            safety_raise(FAULT_LIMIT, j, core_q_meas(j),
+                         core_state.q_meas_fx[j] < joint_fx[j].q_min ? c->q_min - SAFETY_LIMIT_MARGIN
+                                                                     : c->q_max + SAFETY_LIMIT_MARGIN);
         /* tracking, at rest too: a cable slipping slowly under a held arm */
-        real_t err = REAL_ABS(core_state.q_ref[j] - core_state.q_meas[j]);
-        if (s != ARM_FAULT && err > c->path_tol)
-            safety_raise(FAULT_TRACKING, j, err, c->path_tol);
+        const int32_t err = distance(core_state.q_ref_fx[j], core_state.q_meas_fx[j]);
+        if (s != ARM_FAULT && err > joint_fx[j].path_tol)
+            safety_raise(FAULT_TRACKING, j, fx_to_real(err), c->path_tol);
     }
-    /* measured speed over a window long enough to average out quantisation */
+    /* measured speed over a window long enough to average out quantisation
+     * (float: once a window) */
     speed_us += dt_us;
     if (speed_us >= SPEED_WINDOW_US) {
         real_t w = (real_t)speed_us * 1e-6f;
         for (uint8_t j = 0; j < CORE_JOINTS; j++) {
             const joint_config_t *c = &joint_cfg[j];
-            real_t v = REAL_ABS(core_state.q_meas[j] - speed_q[j]) / w;
+            real_t v = fx_to_real(distance(core_state.q_meas_fx[j], speed_q[j])) / w;
             real_t bound = SPEED_FACTOR * c->v_max + 2 * REAL_ABS(c->enc_scale) / w;
             if (v > bound && !(off_mask & (1u << j)))
                 safety_raise(FAULT_OVERSPEED, j, v, bound);
-            speed_q[j] = core_state.q_meas[j];
+            speed_q[j] = core_state.q_meas_fx[j];
         }
         speed_us = 0;
     }
@@ -298,25 +304,27 @@ static void check_motion(uint32_t dt_us)
         goal_us += dt_us;
         uint8_t reached = 1;
         uint8_t worst = 0;
-        real_t worst_err = 0;
+        int32_t worst_over = INT32_MIN;
         for (uint8_t j = 0; j < CORE_JOINTS; j++) {
-            real_t err = REAL_ABS(core_state.q_ref[j] - core_state.q_meas[j]);
-            if (err > joint_cfg[j].goal_tol)
+            const int32_t over = distance(core_state.q_ref_fx[j], core_state.q_meas_fx[j]) - joint_fx[j].goal_tol;
+            if (over > 0)
                 reached = 0;
-            if (err - joint_cfg[j].goal_tol > worst_err - joint_cfg[worst].goal_tol) {
+            if (over > worst_over) {
                 worst = j;
-                worst_err = err;
+                worst_over = over;
             }
         }
         if (reached)
             goal_pending = 0;
-        else if (goal_us > (uint32_t)(settings.goal_time * 1e6f))
-            safety_raise(FAULT_GOAL, worst, worst_err, joint_cfg[worst].goal_tol);
+        else if (goal_us > settings_fx.goal_us)
+            safety_raise(FAULT_GOAL, worst, fx_to_real(worst_over + joint_fx[worst].goal_tol),
+                         joint_cfg[worst].goal_tol);
     }
 }
 
-void safety_tick(const core_inputs_t *in, uint32_t dt_us)
+uint8_t safety_tick(const core_inputs_t *in, uint32_t dt_us)
 {
+    touched = 0;
     last_estop = in->estop;
     if (filled < CORE_FILTER_WINDOW)
         filled++;
@@ -326,7 +334,7 @@ void safety_tick(const core_inputs_t *in, uint32_t dt_us)
         /* no motion checks while nothing is driven; enable once the filter is full */
         for (uint8_t j = 0; j < CORE_JOINTS; j++) {
             prev_raw[j] = last_raw[j] = in->enc_raw[j];
-            speed_q[j] = core_state.q_meas[j];
+            speed_q[j] = core_state.q_meas_fx[j];
         }
         have_prev = 1;
         overruns_seen = overruns_window = core_state.overruns;
@@ -334,7 +342,8 @@ void safety_tick(const core_inputs_t *in, uint32_t dt_us)
             hello_pending = 0;
             comms_send_event(EV_BOOT, core_state.reset_cause);
             uint16_t causes = persistent_causes();
-            planner_rebase(core_state.q_meas);
+            rebase_measured();
+            touched = 1;
             set_state(ARM_IDLE);
             if (causes) {
                 uint8_t j0 = 0xFF;
@@ -343,17 +352,17 @@ void safety_tick(const core_inputs_t *in, uint32_t dt_us)
                         j0 = j;
                         break;
                     }
-                safety_raise(causes, j0, j0 < CORE_JOINTS ? core_state.q_meas[j0] : 0, 0);
+                safety_raise(causes, j0, j0 < CORE_JOINTS ? core_q_meas(j0) : 0, 0);
             }
         }
-        return;
+        return touched;
     }
-    check_encoders(in, dt_us);
+    check_encoders(in);
     for (uint8_t i = 0; i < CORE_LOADCELLS; i++)
-        if (REAL_ABS(core_state.force[i]) > settings.force_limit)
-            safety_raise(FAULT_FORCE, 0xFF, core_state.force[i], settings.force_limit);
-    if (core_state.state == ARM_MOVING && settings.host_timeout_ms &&
-        (uint32_t)(core_state.now_us - core_state.last_rx_us) > (uint32_t)settings.host_timeout_ms * 1000u)
+        if (force_over(i))
+            safety_raise(FAULT_FORCE, 0xFF, core_force(i), settings.force_limit);
+    if (core_state.state == ARM_MOVING && settings_fx.host_timeout_us &&
+        (uint32_t)(core_state.now_us - core_state.last_rx_us) > settings_fx.host_timeout_us)
         safety_raise(FAULT_HOST_SILENT, 0xFF, (real_t)(core_state.now_us - core_state.last_rx_us) * 1e-3f,
                      (real_t)settings.host_timeout_ms);
     check_motion(dt_us);
@@ -373,4 +382,5 @@ void safety_tick(const core_inputs_t *in, uint32_t dt_us)
         static const uint8_t from_mode[4] = {ARM_IDLE, ARM_MOVING, ARM_STOPPING, ARM_HOLDING};
         set_state(from_mode[planner_mode() & 3]);
     }
+    return touched;
 }

@@ -31,7 +31,10 @@ enum fault_bit {
     FAULT_WATCHDOG     = 1u << 12  /* the last reset was the watchdog (reported, not latched) */
 };
 
-
+/* Thresholds of the checks (joint_fx.c turns them into the tick's units). */
+#define SAFETY_JUMP_MARGIN 8       /* counts of noise allowed on top of the jump speed */
+#define SAFETY_FROZEN_TRAVEL 6     /* counts of reference travel without a reading change: frozen */
+#define SAFETY_LIMIT_MARGIN (2.0f * 0.017453293f) /* rad (2 deg) beyond a limit before FAULT_LIMIT */
 
 /* Reset to ARM_DISABLED with no faults except those given (e.g. FAULT_WATCHDOG). */
 void safety_init(uint16_t boot_faults);
@@ -44,10 +47,11 @@ uint8_t safety_motion_allowed(void);
 
 #include "core.h"
 
-/* One tick of checks, after the encoders are filtered into core_state.q_meas
+/* One tick of checks, after the encoders are filtered into core_state.q_meas_fx
  * and the planner has stepped: raises faults, reacts (off, hold, smooth stop),
- * updates core_state.state and sends an event on every transition. */
-void safety_tick(const core_inputs_t *in, uint32_t dt_us);
+ * updates core_state.state and sends an event on every transition. Returns 1
+ * when it changed the planner's reference (the tick reads it again). */
+uint8_t safety_tick(const core_inputs_t *in, uint32_t dt_us);
 /* Bit j set: joint j may be driven this tick (0 for all when disabled or e-stopped). */
 uint8_t safety_drive_mask(void);
 /* A motion ended at rest: start the goal-tolerance timer. */

@@ -1,0 +1,69 @@
+/* USART0 to the host: interrupt-driven rings both ways, 8N1. Smaller than
+ * the Arduino core's HardwareSerial (its classes cost ~600 B of the 32 KB
+ * flash budget) and never blocks: writes take only what fits. */
+#include <avr/interrupt.h>
+#include <avr/io.h>
+#include "board.h"
+
+#define RING 64u   /* bytes each way, a power of two; 5.6 ms of line time at 115200 baud */
+
+static volatile uint8_t rx_buf[RING], tx_buf[RING];
+static volatile uint8_t rx_head, rx_tail, tx_head, tx_tail;   /* head: next write; tail: next read */
+
+void board_uart_init(uint32_t baud)
+{
+    /* double speed: 115200 baud is then 2.1 % off at 16 MHz instead of 3.5 % */
+    UCSR0A = _BV(U2X0);
+    UBRR0 = (uint16_t)((F_CPU / 4 / baud - 1) / 2);
+    UCSR0C = _BV(UCSZ01) | _BV(UCSZ00);
+    UCSR0B = _BV(RXEN0) | _BV(TXEN0) | _BV(RXCIE0);
+}
+
+ISR(USART0_RX_vect)
+{
+    const uint8_t c = UDR0;
+    const uint8_t next = (uint8_t)((rx_head + 1) & (RING - 1));
+    if (next != rx_tail) {   /* full: the byte is lost (the frame's CRC will say so) */
+        rx_buf[rx_head] = c;
+        rx_head = next;
+    }
+}
+
+ISR(USART0_UDRE_vect)
+{
+    if (tx_tail == tx_head) {
+        UCSR0B &= (uint8_t)~_BV(UDRIE0);
+        return;
+    }
+    UDR0 = tx_buf[tx_tail];
+    tx_tail = (uint8_t)((tx_tail + 1) & (RING - 1));
+}
+
+uint8_t board_uart_read(uint8_t *buf, uint8_t max)
+{
+    uint8_t n = 0;
+    while (n < max && rx_tail != rx_head) {
+        buf[n++] = rx_buf[rx_tail];
+        rx_tail = (uint8_t)((rx_tail + 1) & (RING - 1));
+    }
+    return n;
+}
+
+uint8_t board_uart_pending(void)
+{
+    return rx_tail != rx_head;
+}
+
+uint8_t board_uart_room(void)
+{
+    return (uint8_t)((tx_tail - tx_head - 1) & (RING - 1));
+}
+
+void board_uart_write(const uint8_t *buf, uint8_t n)
+{
+    for (uint8_t i = 0; i < n; i++) {
+        tx_buf[tx_head] = buf[i];
+        tx_head = (uint8_t)((tx_head + 1) & (RING - 1));
+    }
+    UCSR0B |= _BV(UDRIE0);
+}

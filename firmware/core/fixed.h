@@ -1,0 +1,27 @@
+/* Fixed-point numbers of the control tick. An AVR float operation costs
+ * 100-500 cycles, an int32 one 4-20, so the tick works on integers: angles
+ * (rad) and speeds (rad/s) as int32 scaled by 2^FX_BITS (range +-128,
+ * resolution 6e-8: the float's own at 1 rad). Configuration is turned into
+ * these units once per change (joint_fx.h). */
+#ifndef FIXED_H
+#define FIXED_H
+
+#include <stdint.h>
+#include "core_config.h"
+
+#define FX_BITS 24
+#define FX_ONE (1L << FX_BITS)
+
+/* x * 2^FX_BITS rounded; saturating; NaN gives INT32_MIN (a clamp then
+ * picks the lower bound, as the float code's !(x >= lo) did). */
+int32_t fx_from_real(real_t x);
+real_t fx_to_real(int32_t v);
+
+/* (a * b) / 2^FX_BITS, rounded down to within 3 units; saturating. From four
+ * 16x16-bit products: avr-gcc's 64-bit multiplication costs ~10 times more. */
+int32_t fx_mul(int32_t a, int32_t b);
+
+/* (k * n) / 2^10, for k * n / 2^10 within int32 (an angle from a count). */
+int32_t fx_mul_count(int32_t k, uint16_t n);
+
+#endif

@@ -1,0 +1,76 @@
+#include <math.h>
+#include <stddef.h>
+#include <string.h>
+#include "joint_fx.h"
+#include "fixed.h"
+#include "joint_config.h"
+#include "safety.h"
+#include "settings.h"
+
+joint_fx_t joint_fx[CORE_JOINTS];
+settings_fx_t settings_fx;
+static uint8_t changed = 1;
+
+void core_config_changed(void)
+{
+    changed = 1;
+}
+
+/* x * 2^bits rounded, saturating at the int32 range (no NaN: parameters are validated finite). */
+static int32_t scaled(real_t x, int bits)
+{
+    const real_t y = ldexp(x, bits - FX_BITS);
+    return fx_from_real(y);
+}
+
+static uint32_t to_u32(real_t x)
+{
+    return x >= 4.29e9f ? 0xFFFFFFFFu : (uint32_t)(x + (real_t)0.5);
+}
+
+/* Fields that only change units: rad and rad/s to fixed.h (a table: less code). */
+static const struct { uint8_t from, to; } same[] = {
+    {offsetof(joint_config_t, enc_offset), offsetof(joint_fx_t, enc_off)},
+    {offsetof(joint_config_t, q_min), offsetof(joint_fx_t, q_min)},
+    {offsetof(joint_config_t, q_max), offsetof(joint_fx_t, q_max)},
+    {offsetof(joint_config_t, v_max), offsetof(joint_fx_t, v_max)},
+    {offsetof(joint_config_t, path_tol), offsetof(joint_fx_t, path_tol)},
+    {offsetof(joint_config_t, goal_tol), offsetof(joint_fx_t, goal_tol)},
+    {offsetof(joint_config_t, deadband), offsetof(joint_fx_t, deadband)},
+};
+
+void core_config_derive(void)
+{
+    if (!changed)
+        return;
+    changed = 0;
+    settings_fx_t *s = &settings_fx;
+    s->tick_us = 1000000UL / (settings.tick_hz ? settings.tick_hz : CORE_TICK_HZ);
+    const real_t dt = (real_t)s->tick_us * 1e-6f;
+    s->dt = (uint32_t)fx_from_real(dt);
+    s->host_timeout_us = (uint32_t)settings.host_timeout_ms * 1000u;
+    s->frozen_us = (uint32_t)settings.frozen_ms * 1000u;
+    s->goal_us = to_u32(settings.goal_time * 1e6f);
+    s->cell_limit = scaled(settings.force_limit / REAL_ABS(settings.cell_scale), 0);
+    for (uint8_t j = 0; j < CORE_JOINTS; j++) {
+        const joint_config_t *c = &joint_cfg[j];
+        joint_fx_t *f = &joint_fx[j];
+        for (uint8_t i = 0; i < sizeof same / sizeof same[0]; i++) {
+            real_t x;
+            memcpy(&x, (const uint8_t *)c + same[i].from, sizeof x);
+            const int32_t y = fx_from_real(x);
+            memcpy((uint8_t *)f + same[i].to, &y, sizeof y);
+        }
+        f->enc_k = scaled(c->enc_scale / CORE_FILTER_WINDOW, FX_BITS + 10);
+        f->travel = fx_from_real(SAFETY_FROZEN_TRAVEL * REAL_ABS(c->enc_scale));
+        const real_t jump = settings.jump_speed * dt / REAL_ABS(c->enc_scale) + SAFETY_JUMP_MARGIN;
+        f->jump = jump >= 65535 ? 65535 : (uint16_t)jump;
+        if (c->actuator == ACTUATOR_SERVO) {
+            f->gain = scaled(c->servo_us_per_rad, 16);
+            f->offset = scaled(c->servo_center_us, 16);
+        } else {
+            f->gain = fx_from_real(c->kp);
+            f->offset = scaled(1000 / c->v_max, 8);
+        }
+    }
+}
