@@ -23,8 +23,9 @@ FW_RAM_MAX   := 3072
 FW_SOURCES  := $(sort $(wildcard firmware/core/*.c) $(wildcard firmware/board/*.c) $(wildcard firmware/board/*.cpp))
 FW_DEFINES  := -DCORE_JOINTS=$(JOINTS)
 FW_INCLUDES := -Ifirmware/core -Ifirmware/board
-# code size: shared prologues and call relaxation keep the 5-joint build under 32 KB
-FW_OPT      := -mcall-prologues -mrelax
+# code size: shared prologues, call relaxation and less eager 32-bit splitting, loop
+# rewriting and inlining keep the 5-joint build under 32 KB (-700 B together)
+FW_OPT      := -mcall-prologues -mrelax -fno-split-wide-types -mstrict-X -fno-tree-scev-cprop --param=max-inline-insns-auto=4
 
 # --- what the Arduino IDE / PlatformIO add for the Mega 2560 -------------------
 AVR_MCU     := -mmcu=atmega2560

@@ -12,6 +12,11 @@ ST_OK, ST_NOT_FINITE, ST_BAD_DURATION, ST_LIMIT, ST_SPEED, ST_QUEUE_FULL, ST_DIS
 IDLE, RUNNING, STOPPING, HOLDING = range(4)
 TICK_US = 2000
 DT = TICK_US * 1e-6
+FX = 2.0 ** 24  # fixed.h
+# The tick's reference is fixed point: 2^-24 rad (6e-8) resolution plus the
+# integer Horner's few units of 2^-28 * sum|c| (planner.c): the AVR float
+# evaluation it replaced was good to ~1e-7 rad as well.
+Q_TOL = 2e-7
 N = 3
 DEG = math.pi / 180
 
@@ -50,13 +55,14 @@ class Planner:
         return self.lib.planner_move_to(self.ffi.new("real_t[]", list(q)), T, bad)
 
     def step(self, n=1):
-        q, v = self.ffi.new("real_t[]", N), self.ffi.new("real_t[]", N)
+        """The tick's reference: fixed point (fixed.h), in rad and rad/s here."""
+        q, v = self.ffi.new("int32_t[]", N), self.ffi.new("int32_t[]", N)
         out_q, out_v = [], []
         for _ in range(n):
             self.lib.planner_step(TICK_US, q, v)
             out_q.append(list(q))
             out_v.append(list(v))
-        return np.array(out_q), np.array(out_v)
+        return np.array(out_q) / FX, np.array(out_v) / FX
 
     def state(self):
         q, v, a = (self.ffi.new("real_t[]", N) for _ in range(3))
@@ -76,10 +82,10 @@ class Planner:
 
 def assert_safe(p, qs):
     """Reference inside the limits and never faster than the maximum speed."""
-    assert np.all(qs >= p.qmin - 1e-9) and np.all(qs <= p.qmax + 1e-9)
+    assert np.all(qs >= p.qmin - Q_TOL) and np.all(qs <= p.qmax + Q_TOL)
     if len(qs) > 1:
         speed = np.abs(np.diff(qs, axis=0)) / DT
-        assert np.all(speed <= p.vmax * (1 + 1e-4) + 1e-9), speed.max(axis=0) / p.vmax
+        assert np.all(speed <= p.vmax * (1 + 1e-4) + 2 * Q_TOL / DT), speed.max(axis=0) / p.vmax
 
 
 def test_board_move_reaches_target_in_given_time(m):
@@ -90,7 +96,7 @@ def test_board_move_reaches_target_in_given_time(m):
     assert p.move(target, T) == ST_OK
     qs, _ = p.run_until_idle()
     assert len(qs) == pytest.approx(T / DT, abs=2)
-    np.testing.assert_allclose(qs[-1], target, atol=1e-9)
+    np.testing.assert_allclose(qs[-1], target, atol=Q_TOL)
     assert_safe(p, qs)
     assert p.lib.planner_take_done() == 1
     # the executed reference is the minimum-jerk profile of every joint
@@ -98,7 +104,7 @@ def test_board_move_reaches_target_in_given_time(m):
     tau = np.minimum(tau, 1)
     for j in range(N):
         c = hermite5_ref(q0[j], 0, 0, target[j], 0, 0, T)
-        np.testing.assert_allclose(qs[:, j], quintic_ref(c, T, tau)[0], atol=1e-9)
+        np.testing.assert_allclose(qs[:, j], quintic_ref(c, T, tau)[0], atol=Q_TOL)
 
 
 def test_shortest_move_respects_speed_and_synchronises(m):
@@ -152,7 +158,7 @@ def test_host_segments_run_back_to_back_continuously(m):
         for i, (T, coeffs) in enumerate(pieces):
             sel = (t > edges[i] - 1e-9) & (t <= edges[i + 1] + 1e-9)
             ref[sel] = quintic_ref(coeffs[j], T, (t[sel] - edges[i]) / T)[0]
-        np.testing.assert_allclose(qs[:, j], ref, atol=1e-8)
+        np.testing.assert_allclose(qs[:, j], ref, atol=Q_TOL)
     # continuity: no step in velocity anywhere (second difference bounded)
     assert np.abs(np.diff(vs, axis=0)).max() < 1e-3
 
@@ -226,7 +232,7 @@ def test_hold_freezes_then_resume_continues(m):
     assert np.ptp(held, axis=0).max() == 0 and np.all(hv == 0)
     assert p.lib.planner_resume() == ST_OK
     qs, _ = p.run_until_idle()
-    np.testing.assert_allclose(qs[-1], target, atol=1e-9)
+    np.testing.assert_allclose(qs[-1], target, atol=Q_TOL)
     assert np.abs(qs[0] - held[-1]).max() <= p.vmax.max() * DT * 1.01   # no jump at resume
 
 
@@ -244,7 +250,7 @@ def test_new_target_mid_motion_is_continuous(m):
     q2, v2 = p.run_until_idle()
     qs = np.vstack([q1, q2])
     assert_safe(p, qs)
-    np.testing.assert_allclose(qs[-1], b, atol=1e-9)
+    np.testing.assert_allclose(qs[-1], b, atol=Q_TOL)
     assert np.abs(np.diff(np.vstack([v1, v2]), axis=0)).max() < 1e-3
 
 
@@ -310,4 +316,4 @@ def test_retarget_from_an_accelerating_state_finds_a_duration(m, t1, t2):
     q3, _ = p.run_until_idle()
     qs = np.vstack([q1, q2, q3])
     assert_safe(p, qs)
-    np.testing.assert_allclose(qs[-1], a, atol=1e-9)
+    np.testing.assert_allclose(qs[-1], a, atol=Q_TOL)

@@ -5,6 +5,7 @@ ATmega2560; the board's wiring table agrees with the joint configuration."""
 from __future__ import annotations
 
 import configparser
+import json
 import os
 import re
 import shlex
@@ -95,7 +96,7 @@ def test_platformio_and_make_build_the_same_sources_and_defines():
     flags = shlex.split(env["build_flags"])
     assert sorted(f for f in flags if f.startswith("-D")) == sorted(v["FW_DEFINES"].split())
     assert [f for f in flags if f.startswith("-I")] == v["FW_INCLUDES"].split()
-    assert [f for f in flags if f.startswith("-m")] == v["FW_OPT"].split()
+    assert [f for f in flags if not f.startswith(("-D", "-I"))] == v["FW_OPT"].split()   # code-size options
     assert "-Wall" in shlex.split(env.get("build_src_flags", ""))
     # every source of the core and the board, none of the simulators
     assert set(make_sources) == {str(p.relative_to(ROOT)) for p in
@@ -110,6 +111,20 @@ def test_core_is_warning_free_c99_for_the_atmega2560(tmp_path, joints):
                             f"-DCORE_JOINTS={joints}", f"-I{CORE}", "-c", str(src), "-o", str(tmp_path / "x.o")],
                            capture_output=True, text=True)
         assert r.returncode == 0, f"{src.name}:\n{r.stderr}"
+
+
+@pytest.mark.skipif(not Path("/usr/include/simavr/sim_avr.h").exists(), reason="simavr headers not installed")
+def test_avr_fixed_point_products_match_the_64_bit_ones(tmp_path):
+    """fixed.c multiplies in AVR assembly (the C elsewhere): bench/avr/mulhi_check.c
+    compares it with avr-gcc's 64-bit products on the simulated chip."""
+    elf, cycles = tmp_path / "check.elf", tmp_path / "cycles"
+    subprocess.run(["avr-gcc", "-mmcu=atmega2560", "-DF_CPU=16000000L", "-Os", f"-I{CORE}",
+                    str(ROOT / "bench/avr/mulhi_check.c"), str(CORE / "fixed.c"), "-o", str(elf)], check=True)
+    subprocess.run(["cc", "-O2", "-o", str(cycles), str(ROOT / "bench/avr/cycles.c"), "-lsimavr", "-lelf",
+                    "-lutil", "-lm"], check=True)
+    out = subprocess.run([str(cycles), str(elf)], capture_output=True, text=True, check=True).stdout
+    r = json.loads(out.strip().splitlines()[-1])
+    assert r["ticks"] == 1 and r["count"] == 0, r
 
 
 WIRING_CHECK = r"""

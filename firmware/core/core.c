@@ -50,16 +50,14 @@ void core_init(uint32_t now_us, uint8_t reset_cause)
     safety_init((reset_cause & 0x08) ? FAULT_WATCHDOG : 0);
 }
 
-/* The planner's reference in the tick's units. Defence in depth: validated
- * segments never leave the limits, but the reference handed to the
- * controllers is clamped all the same (NaN converts to the lower bound). */
-static void take_reference(const real_t q[], const real_t v[])
+/* Defence in depth: validated segments never leave the limits, but the
+ * reference handed to the controllers is clamped all the same. */
+static void take_reference(const int32_t q[], const int32_t v[])
 {
     for (uint8_t j = 0; j < CORE_JOINTS; j++) {
         const joint_fx_t *f = &joint_fx[j];
-        int32_t x = fx_from_real(q[j]);
-        core_state.q_ref_fx[j] = x < f->q_min ? f->q_min : x > f->q_max ? f->q_max : x;
-        x = v ? fx_from_real(v[j]) : 0;
+        core_state.q_ref_fx[j] = q[j] < f->q_min ? f->q_min : q[j] > f->q_max ? f->q_max : q[j];
+        const int32_t x = v ? v[j] : 0;
         core_state.v_ref_fx[j] = x < -f->v_max ? -f->v_max : x > f->v_max ? f->v_max : x;
     }
 }
@@ -94,15 +92,15 @@ void core_tick(uint32_t now_us, const core_inputs_t *in, core_outputs_t *out)
     core_state.now_us = now_us;
     core_state.ticks++;
     for (uint8_t j = 0; j < CORE_JOINTS; j++) {
-        /* offset + scale * mean (joint_fx.h scales enc_k by 2^10) */
+        /* offset + scale * mean (enc_k is scaled by 2^10: sum * 2^14 makes the product's 2^24) */
         const uint16_t sum = filter_update(&enc_filter[j], in->enc_raw[j]);
-        core_state.q_meas_fx[j] = joint_fx[j].enc_off + fx_mul_count(joint_fx[j].enc_k, sum);
+        core_state.q_meas_fx[j] = joint_fx[j].enc_off + fx_mul(joint_fx[j].enc_k, (int32_t)sum << 14);
     }
     for (uint8_t i = 0; i < CORE_LOADCELLS; i++)
         if (in->cells_fresh & (1u << i))
             core_state.cell_raw[i] = in->cell_raw[i];
 
-    real_t q[CORE_JOINTS], v[CORE_JOINTS];
+    int32_t q[CORE_JOINTS], v[CORE_JOINTS];
     planner_step(dt, q, v);
     if (planner_take_done()) {
         comms_send_event(EV_MOTION_DONE, 0);
@@ -111,7 +109,10 @@ void core_tick(uint32_t now_us, const core_inputs_t *in, core_outputs_t *out)
     take_reference(q, v);
     /* a fault may have frozen the reference this tick */
     if (safety_tick(in, dt)) {
-        planner_state(q, 0, 0);
+        real_t held[CORE_JOINTS];
+        planner_state(held, 0, 0);
+        for (uint8_t j = 0; j < CORE_JOINTS; j++)
+            q[j] = fx_from_real(held[j]);
         const uint8_t moving = planner_mode() == PLAN_RUNNING || planner_mode() == PLAN_STOPPING;
         take_reference(q, moving ? v : 0);
     } else if (planner_mode() == PLAN_HOLDING || planner_mode() == PLAN_IDLE) {

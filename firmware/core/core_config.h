@@ -11,7 +11,11 @@
 
 /* Segments the trajectory queue holds (all joints share one queue entry). */
 #ifndef CORE_QUEUE_LEN
+#if CORE_JOINTS > 3
+#define CORE_QUEUE_LEN 6   /* 124 B a segment at 5 joints: the 3 KB RAM budget */
+#else
 #define CORE_QUEUE_LEN 8
+#endif
 #endif
 
 /* Moving-average window of the encoder filter, in samples (power of two not required). */

@@ -17,11 +17,15 @@
 int32_t fx_from_real(real_t x);
 real_t fx_to_real(int32_t v);
 
-/* (a * b) / 2^FX_BITS, rounded down to within 3 units; saturating. From four
- * 16x16-bit products: avr-gcc's 64-bit multiplication costs ~10 times more. */
+/* (a * b) / 2^FX_BITS, rounded towards zero (on the AVR to within 3 units);
+ * saturating. */
 int32_t fx_mul(int32_t a, int32_t b);
 
-/* (k * n) / 2^10, for k * n / 2^10 within int32 (an angle from a count). */
-int32_t fx_mul_count(int32_t k, uint16_t n);
+/* (a * b) / 2^32, unsigned, rounded down (on the AVR: to within one unit below). */
+uint32_t fx_mulhi_u(uint32_t a, uint32_t b);
+
+/* (p * t) / 2^32 for t unsigned (a fraction of one, 2^-32 units), to within
+ * 3 units below: the Horner step of the trajectory (planner.c). */
+int32_t fx_mulhi(int32_t p, uint32_t t);
 
 #endif

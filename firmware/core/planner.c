@@ -5,7 +5,9 @@
  * and starts from the current reference state; when the queue runs dry away
  * from rest (a stream that fell behind) the planner stops smoothly by itself;
  * hold freezes the clock, so position stays continuous and resume continues. */
+#include <math.h>
 #include "planner.h"
+#include "fixed.h"
 #include "quintic.h"
 #include "segment_check.h"
 #include "joint_config.h"
@@ -28,6 +30,99 @@ static uint8_t mode;                 /* enum planner_mode */
 static uint8_t done_flag;
 static segment_t scratch;            /* segment under construction (move, stop) */
 static real_t ref_q[CORE_JOINTS], ref_v[CORE_JOINTS], ref_a[CORE_JOINTS];
+
+/* The tick's side: the reference in fixed.h units, and the running segment
+ * in integers. An AVR float Horner step costs ~270 cycles, this one ~90.
+ * Per joint the coefficients are mantissas m = c * 2^(28 - e) with
+ * 2^e > sum |c|, so no Horner sum (nor its derivative's, 5x) overflows;
+ * position = p * 2^(e - 4) (fixed.h), velocity = p' * vk / 2^32 * 2^vz.
+ * Error: a few units of 2^(e - 28), below the float evaluation's 2^(e - 24). */
+typedef struct {
+    int32_t m[6];
+    uint32_t vk;
+    int8_t qz, vz;       /* shifts, left when positive */
+} joint_fx_seg_t;
+static joint_fx_seg_t seg_fx[CORE_JOINTS];
+static uint8_t seg_fx_slot, seg_fx_valid;  /* seg_fx holds queue[seg_fx_slot] */
+static int32_t fx_q[CORE_JOINTS], fx_v[CORE_JOINTS];
+static uint8_t floats_stale;               /* the tick moved fx_q/fx_v on: ref_q/ref_v lag */
+
+/* ref_q/ref_v (the slow paths' floats) from the tick's integers, when they lag. */
+static void floats_sync(void)
+{
+    if (!floats_stale)
+        return;
+    floats_stale = 0;
+    for (uint8_t j = 0; j < CORE_JOINTS; j++) {
+        ref_q[j] = fx_to_real(fx_q[j]);
+        ref_v[j] = fx_to_real(fx_v[j]);
+    }
+}
+
+/* The integers from ref_q/ref_v, after a slow path wrote them. */
+static void fx_sync(void)
+{
+    floats_stale = 0;
+    for (uint8_t j = 0; j < CORE_JOINTS; j++) {
+        fx_q[j] = fx_from_real(ref_q[j]);
+        fx_v[j] = fx_from_real(ref_v[j]);
+    }
+}
+
+static void slot_written(uint8_t slot)
+{
+    if (slot == seg_fx_slot)
+        seg_fx_valid = 0;
+}
+
+static int32_t rounded(real_t x)
+{
+    return (int32_t)(x >= 0 ? x + (real_t)0.5 : x - (real_t)0.5);
+}
+
+static void load_segment_fx(uint8_t slot)
+{
+    const segment_t *s = &queue[slot];
+    for (uint8_t j = 0; j < CORE_JOINTS; j++) {
+        joint_fx_seg_t *f = &seg_fx[j];
+        real_t sum = 0;
+        for (uint8_t k = 0; k < 6; k++)
+            sum += REAL_ABS(s->c[j][k]);
+        int e = 0, z = 0;
+        frexp(sum, &e);                       /* sum < 2^e */
+        /* finer than 2^-48 rad buys nothing; validated segments stay far below
+         * 2^20 (a quintic within +-3.2 rad on [0, 1] has |c| < 3.2 * 2^11) */
+        e = e < -20 ? -20 : e > 20 ? 20 : e;
+        for (uint8_t k = 0; k < 6; k++)
+            f->m[k] = rounded(ldexp(s->c[j][k], 28 - e));
+        f->qz = (int8_t)(e - 4);
+        const real_t r = ldexp(1 / s->duration, e - 4 + 32);   /* = vk * 2^vz */
+        frexp(r, &z);                         /* r in [2^(z-1), 2^z): vk in [2^31, 2^32) */
+        f->vz = (int8_t)(z - 32);
+        f->vk = (uint32_t)ldexp(r, 32 - z);
+    }
+    seg_fx_slot = slot;
+    seg_fx_valid = 1;
+}
+
+static int32_t shifted(int32_t x, int8_t z)
+{
+    return z >= 0 ? x << z : x >> -z;
+}
+
+/* Position and velocity of joint j at t (tau * 2^32) of the loaded segment. */
+static void eval_fx(uint8_t j, uint32_t t)
+{
+    const joint_fx_seg_t *f = &seg_fx[j];
+    int32_t p = f->m[5], p1 = f->m[5];
+    p = fx_mulhi(p, t) + f->m[4];
+    for (int8_t k = 3; k >= 0; k--) {
+        p1 = fx_mulhi(p1, t) + p;
+        p = fx_mulhi(p, t) + f->m[k];
+    }
+    fx_q[j] = shifted(p, f->qz);
+    fx_v[j] = shifted(fx_mulhi(p1, f->vk), f->vz);
+}
 
 static uint32_t duration_us(const segment_t *s)
 {
@@ -65,11 +160,13 @@ static void rest_at(const real_t q[])
         ref_v[j] = 0;
         ref_a[j] = 0;
     }
+    fx_sync();
 }
 
 void planner_init(const real_t q0[CORE_JOINTS], uint32_t period_us)
 {
     tick_us = period_us ? period_us : 1;
+    seg_fx_valid = 0;
     head = count = 0;
     seg_us = 0;
     mode = PLAN_IDLE;
@@ -99,6 +196,7 @@ static int near(real_t x, real_t y, real_t tol)
 
 uint8_t planner_append(const segment_t *s, uint8_t *bad_joint)
 {
+    floats_sync();
     if (mode == PLAN_STOPPING)
         return ST_BAD_STATE;
     if (count >= CORE_QUEUE_LEN)
@@ -126,6 +224,7 @@ uint8_t planner_append(const segment_t *s, uint8_t *bad_joint)
         }
     }
     uint8_t slot = (uint8_t)((head + count) % CORE_QUEUE_LEN);
+    slot_written(slot);
     queue[slot] = *s;
     inv_us[slot] = 1.0f / (s->duration * 1e6f);
     dur_us[slot] = duration_us(s);
@@ -161,6 +260,7 @@ static void run_scratch(uint8_t new_mode)
 {
     head = 0;
     count = 1;
+    slot_written(0);
     queue[0] = scratch;
     inv_us[0] = 1.0f / (scratch.duration * 1e6f);
     dur_us[0] = duration_us(&scratch);
@@ -208,6 +308,7 @@ static uint8_t stop_then_go(const real_t q[CORE_JOINTS]);
 
 uint8_t planner_move_to(const real_t q[CORE_JOINTS], real_t duration, uint8_t *bad_joint)
 {
+    floats_sync();
     real_t v0[CORE_JOINTS], a0[CORE_JOINTS];
     for (uint8_t j = 0; j < CORE_JOINTS; j++) {
         if (!(q[j] == q[j]) || q[j] > 1e30f || q[j] < -1e30f) {
@@ -289,6 +390,7 @@ uint8_t planner_move_to(const real_t q[CORE_JOINTS], real_t duration, uint8_t *b
         }
     }
     yield_allow(-1);
+    floats_sync();   /* ticks may have run meanwhile */
     if (mode != mode0 || head != head0 || count != count0)
         return ST_BAD_STATE;
     if ((st == ST_SPEED || st == ST_LIMIT) && duration <= 0)
@@ -316,6 +418,7 @@ uint8_t planner_move_to(const real_t q[CORE_JOINTS], real_t duration, uint8_t *b
 
 void planner_abort(void)
 {
+    floats_sync();
     head = count = 0;
     seg_us = 0;
     mode = PLAN_IDLE;
@@ -358,6 +461,7 @@ static uint8_t build_stop(void)
 
 void planner_stop(void)
 {
+    floats_sync();
     if (mode != PLAN_RUNNING && mode != PLAN_STOPPING) {
         /* idle or holding: already at rest; drop what is queued */
         planner_abort();
@@ -384,6 +488,7 @@ static uint8_t stop_then_go(const real_t q[CORE_JOINTS])
     if (t < MIN_MOVE_TIME)
         t = MIN_MOVE_TIME;
     build_from(end, 0, 0, q, t * (1 + 1e-6f));
+    slot_written(1);
     queue[1] = scratch;
     inv_us[1] = 1.0f / (scratch.duration * 1e6f);
     dur_us[1] = duration_us(&scratch);
@@ -394,12 +499,14 @@ static uint8_t stop_then_go(const real_t q[CORE_JOINTS])
 
 void planner_hold(void)
 {
+    floats_sync();
     if (mode == PLAN_RUNNING || mode == PLAN_STOPPING) {
         mode = PLAN_HOLDING;
         for (uint8_t j = 0; j < CORE_JOINTS; j++) {
             ref_v[j] = 0;
             ref_a[j] = 0;
         }
+        fx_sync();
     }
 }
 
@@ -413,6 +520,7 @@ uint8_t planner_resume(void)
 
 void planner_rebase(const real_t q[CORE_JOINTS])
 {
+    floats_sync();
     if (mode != PLAN_IDLE)
         return;
     head = count = 0;
@@ -422,6 +530,7 @@ void planner_rebase(const real_t q[CORE_JOINTS])
 /* The running segment ended: move on, or come to rest, or stop smoothly. */
 static void segment_finished(void)
 {
+    floats_sync();
     const segment_t *s = &queue[head];
     real_t q[CORE_JOINTS], v[CORE_JOINTS], a[CORE_JOINTS];
     eval(s, 1, q, v, a);
@@ -447,9 +556,10 @@ static void segment_finished(void)
         mode = PLAN_RUNNING;   /* planner_stop needs a moving mode to build the stop */
         planner_stop();
     }
+    fx_sync();
 }
 
-void planner_step(uint32_t dt_us, real_t q[CORE_JOINTS], real_t v[CORE_JOINTS])
+void planner_step(uint32_t dt_us, int32_t q[CORE_JOINTS], int32_t v[CORE_JOINTS])
 {
     tick_us = dt_us ? dt_us : 1;
     if (mode == PLAN_RUNNING || mode == PLAN_STOPPING) {
@@ -458,25 +568,25 @@ void planner_step(uint32_t dt_us, real_t q[CORE_JOINTS], real_t v[CORE_JOINTS])
         while (count > 0 && seg_us >= dur_us[head])
             segment_finished();
         if (count > 0 && (mode == PLAN_RUNNING || mode == PLAN_STOPPING)) {
-            const segment_t *s = &queue[head];
+            if (!seg_fx_valid || seg_fx_slot != head)
+                load_segment_fx(head);
             const real_t tau = (real_t)seg_us * inv_us[head];
-            const real_t rate = inv_us[head] * 1e6f;   /* 1 / duration, 1/s */
+            const real_t t = ldexp(tau, 32);
             cur_tau = tau;
-            for (uint8_t j = 0; j < CORE_JOINTS; j++) {
-                real_t d;
-                quintic_eval_tau(s->c[j], tau, &ref_q[j], &d, 0);
-                ref_v[j] = d * rate;
-            }
+            for (uint8_t j = 0; j < CORE_JOINTS; j++)
+                eval_fx(j, t < (real_t)4294967040.0 ? (uint32_t)t : 0xFFFFFF00u);
+            floats_stale = 1;
         }
     }
     for (uint8_t j = 0; j < CORE_JOINTS; j++) {
-        q[j] = ref_q[j];
-        v[j] = mode == PLAN_HOLDING ? 0 : ref_v[j];
+        q[j] = fx_q[j];
+        v[j] = mode == PLAN_HOLDING ? 0 : fx_v[j];
     }
 }
 
 void planner_state(real_t q[CORE_JOINTS], real_t v[CORE_JOINTS], real_t a[CORE_JOINTS])
 {
+    floats_sync();
     if (a)
         refresh_accel();
     for (uint8_t j = 0; j < CORE_JOINTS; j++) {

@@ -54,8 +54,9 @@ void planner_abort(void);
 /* Re-anchor an idle planner at measured positions (after a fault the arm may have moved). */
 void planner_rebase(const real_t q[CORE_JOINTS]);
 
-/* Advance by dt_us (one control period); write the reference position (rad), velocity (rad/s). */
-void planner_step(uint32_t dt_us, real_t q[CORE_JOINTS], real_t v[CORE_JOINTS]);
+/* Advance by dt_us (one control period); write the reference position (rad)
+ * and velocity (rad/s) in fixed.h units (the tick's integers). */
+void planner_step(uint32_t dt_us, int32_t q[CORE_JOINTS], int32_t v[CORE_JOINTS]);
 
 /* Current reference state. Any pointer may be NULL. */
 void planner_state(real_t q[CORE_JOINTS], real_t v[CORE_JOINTS], real_t a[CORE_JOINTS]);

@@ -77,156 +77,61 @@ typedef char proto_check_deadband[sizeof(((const joint_config_t *)0)->deadband) 
 typedef char proto_check_path_tol[sizeof(((const joint_config_t *)0)->path_tol) == sizeof(real_t) ? 1 : -1];
 typedef char proto_check_goal_tol[sizeof(((const joint_config_t *)0)->goal_tol) == sizeof(real_t) ? 1 : -1];
 
+#ifdef __AVR__
+#include <avr/pgmspace.h>
+#define PARAM_ROM PROGMEM
+#define param_rom_copy memcpy_P
+#else
+#define PARAM_ROM
+#define param_rom_copy memcpy
+#endif
+
+typedef struct {
+    uint8_t id, flags, offset;
+    real_t min, max;
+} param_row_t;
+
+static const param_row_t param_rows[] PARAM_ROM = {
+    {PARAM_TICK_HZ, PARAM_F_U16, (uint8_t)offsetof(settings_t, tick_hz), 50.0f, 1000.0f},
+    {PARAM_TELEMETRY_HZ, PARAM_F_LIVE | PARAM_F_U16, (uint8_t)offsetof(settings_t, telemetry_hz), 0.0f, 1000.0f},
+    {PARAM_HOST_TIMEOUT_MS, PARAM_F_LIVE | PARAM_F_U16, (uint8_t)offsetof(settings_t, host_timeout_ms), 0.0f, 10000.0f},
+    {PARAM_STOP_TIME, PARAM_F_LIVE, (uint8_t)offsetof(settings_t, stop_time), 0.05f, 5.0f},
+    {PARAM_FORCE_LIMIT, PARAM_F_LIVE, (uint8_t)offsetof(settings_t, force_limit), 1.0f, 1000.0f},
+    {PARAM_CELL_SCALE, PARAM_F_NONZERO, (uint8_t)offsetof(settings_t, cell_scale), -1.0f, 1.0f},
+    {PARAM_GOAL_TIME, PARAM_F_LIVE, (uint8_t)offsetof(settings_t, goal_time), 0.05f, 10.0f},
+    {PARAM_JUMP_SPEED, 0, (uint8_t)offsetof(settings_t, jump_speed), 0.5f, 100.0f},
+    {PARAM_FROZEN_MS, PARAM_F_U16, (uint8_t)offsetof(settings_t, frozen_ms), 0.0f, 10000.0f},
+    {PARAM_Q_MIN, PARAM_F_PER_JOINT, (uint8_t)offsetof(joint_config_t, q_min), -3.2f, 3.2f},
+    {PARAM_Q_MAX, PARAM_F_PER_JOINT, (uint8_t)offsetof(joint_config_t, q_max), -3.2f, 3.2f},
+    {PARAM_V_MAX, PARAM_F_PER_JOINT, (uint8_t)offsetof(joint_config_t, v_max), 0.005f, 10.0f},
+    {PARAM_ENC_OFFSET, PARAM_F_PER_JOINT, (uint8_t)offsetof(joint_config_t, enc_offset), -10.0f, 10.0f},
+    {PARAM_ENC_SCALE, PARAM_F_PER_JOINT | PARAM_F_NONZERO, (uint8_t)offsetof(joint_config_t, enc_scale), -0.1f, 0.1f},
+    {PARAM_ENC_RAW_MIN, PARAM_F_PER_JOINT | PARAM_F_U16, (uint8_t)offsetof(joint_config_t, enc_raw_min), 0.0f, 1023.0f},
+    {PARAM_ENC_RAW_MAX, PARAM_F_PER_JOINT | PARAM_F_U16, (uint8_t)offsetof(joint_config_t, enc_raw_max), 0.0f, 1023.0f},
+    {PARAM_SERVO_CENTER_US, PARAM_F_PER_JOINT, (uint8_t)offsetof(joint_config_t, servo_center_us), 500.0f, 2500.0f},
+    {PARAM_SERVO_US_PER_RAD, PARAM_F_PER_JOINT | PARAM_F_NONZERO, (uint8_t)offsetof(joint_config_t, servo_us_per_rad), -3000.0f, 3000.0f},
+    {PARAM_SERVO_MIN_US, PARAM_F_PER_JOINT | PARAM_F_U16, (uint8_t)offsetof(joint_config_t, servo_min_us), 400.0f, 2600.0f},
+    {PARAM_SERVO_MAX_US, PARAM_F_PER_JOINT | PARAM_F_U16, (uint8_t)offsetof(joint_config_t, servo_max_us), 400.0f, 2600.0f},
+    {PARAM_KP, PARAM_F_PER_JOINT | PARAM_F_LIVE, (uint8_t)offsetof(joint_config_t, kp), 0.0f, 100.0f},
+    {PARAM_DEADBAND, PARAM_F_PER_JOINT | PARAM_F_LIVE, (uint8_t)offsetof(joint_config_t, deadband), 0.0f, 0.2f},
+    {PARAM_PATH_TOL, PARAM_F_PER_JOINT | PARAM_F_LIVE, (uint8_t)offsetof(joint_config_t, path_tol), 0.001f, 1.0f},
+    {PARAM_GOAL_TOL, PARAM_F_PER_JOINT | PARAM_F_LIVE, (uint8_t)offsetof(joint_config_t, goal_tol), 0.001f, 1.0f},
+};
+
 uint8_t proto_param_desc(uint8_t id, proto_param_desc_t *d)
 {
-    switch (id) {
-    case PARAM_TICK_HZ:
-        d->flags = PARAM_F_U16;
-        d->offset = (uint8_t)offsetof(settings_t, tick_hz);
-        d->min = 50.0f;
-        d->max = 1000.0f;
-        return 1;
-    case PARAM_TELEMETRY_HZ:
-        d->flags = PARAM_F_LIVE | PARAM_F_U16;
-        d->offset = (uint8_t)offsetof(settings_t, telemetry_hz);
-        d->min = 0.0f;
-        d->max = 1000.0f;
-        return 1;
-    case PARAM_HOST_TIMEOUT_MS:
-        d->flags = PARAM_F_LIVE | PARAM_F_U16;
-        d->offset = (uint8_t)offsetof(settings_t, host_timeout_ms);
-        d->min = 0.0f;
-        d->max = 10000.0f;
-        return 1;
-    case PARAM_STOP_TIME:
-        d->flags = PARAM_F_LIVE;
-        d->offset = (uint8_t)offsetof(settings_t, stop_time);
-        d->min = 0.05f;
-        d->max = 5.0f;
-        return 1;
-    case PARAM_FORCE_LIMIT:
-        d->flags = PARAM_F_LIVE;
-        d->offset = (uint8_t)offsetof(settings_t, force_limit);
-        d->min = 1.0f;
-        d->max = 1000.0f;
-        return 1;
-    case PARAM_CELL_SCALE:
-        d->flags = PARAM_F_NONZERO;
-        d->offset = (uint8_t)offsetof(settings_t, cell_scale);
-        d->min = -1.0f;
-        d->max = 1.0f;
-        return 1;
-    case PARAM_GOAL_TIME:
-        d->flags = PARAM_F_LIVE;
-        d->offset = (uint8_t)offsetof(settings_t, goal_time);
-        d->min = 0.05f;
-        d->max = 10.0f;
-        return 1;
-    case PARAM_JUMP_SPEED:
-        d->flags = 0;
-        d->offset = (uint8_t)offsetof(settings_t, jump_speed);
-        d->min = 0.5f;
-        d->max = 100.0f;
-        return 1;
-    case PARAM_FROZEN_MS:
-        d->flags = PARAM_F_U16;
-        d->offset = (uint8_t)offsetof(settings_t, frozen_ms);
-        d->min = 0.0f;
-        d->max = 10000.0f;
-        return 1;
-    case PARAM_Q_MIN:
-        d->flags = PARAM_F_PER_JOINT;
-        d->offset = (uint8_t)offsetof(joint_config_t, q_min);
-        d->min = -3.2f;
-        d->max = 3.2f;
-        return 1;
-    case PARAM_Q_MAX:
-        d->flags = PARAM_F_PER_JOINT;
-        d->offset = (uint8_t)offsetof(joint_config_t, q_max);
-        d->min = -3.2f;
-        d->max = 3.2f;
-        return 1;
-    case PARAM_V_MAX:
-        d->flags = PARAM_F_PER_JOINT;
-        d->offset = (uint8_t)offsetof(joint_config_t, v_max);
-        d->min = 0.005f;
-        d->max = 10.0f;
-        return 1;
-    case PARAM_ENC_OFFSET:
-        d->flags = PARAM_F_PER_JOINT;
-        d->offset = (uint8_t)offsetof(joint_config_t, enc_offset);
-        d->min = -10.0f;
-        d->max = 10.0f;
-        return 1;
-    case PARAM_ENC_SCALE:
-        d->flags = PARAM_F_PER_JOINT | PARAM_F_NONZERO;
-        d->offset = (uint8_t)offsetof(joint_config_t, enc_scale);
-        d->min = -0.1f;
-        d->max = 0.1f;
-        return 1;
-    case PARAM_ENC_RAW_MIN:
-        d->flags = PARAM_F_PER_JOINT | PARAM_F_U16;
-        d->offset = (uint8_t)offsetof(joint_config_t, enc_raw_min);
-        d->min = 0.0f;
-        d->max = 1023.0f;
-        return 1;
-    case PARAM_ENC_RAW_MAX:
-        d->flags = PARAM_F_PER_JOINT | PARAM_F_U16;
-        d->offset = (uint8_t)offsetof(joint_config_t, enc_raw_max);
-        d->min = 0.0f;
-        d->max = 1023.0f;
-        return 1;
-    case PARAM_SERVO_CENTER_US:
-        d->flags = PARAM_F_PER_JOINT;
-        d->offset = (uint8_t)offsetof(joint_config_t, servo_center_us);
-        d->min = 500.0f;
-        d->max = 2500.0f;
-        return 1;
-    case PARAM_SERVO_US_PER_RAD:
-        d->flags = PARAM_F_PER_JOINT | PARAM_F_NONZERO;
-        d->offset = (uint8_t)offsetof(joint_config_t, servo_us_per_rad);
-        d->min = -3000.0f;
-        d->max = 3000.0f;
-        return 1;
-    case PARAM_SERVO_MIN_US:
-        d->flags = PARAM_F_PER_JOINT | PARAM_F_U16;
-        d->offset = (uint8_t)offsetof(joint_config_t, servo_min_us);
-        d->min = 400.0f;
-        d->max = 2600.0f;
-        return 1;
-    case PARAM_SERVO_MAX_US:
-        d->flags = PARAM_F_PER_JOINT | PARAM_F_U16;
-        d->offset = (uint8_t)offsetof(joint_config_t, servo_max_us);
-        d->min = 400.0f;
-        d->max = 2600.0f;
-        return 1;
-    case PARAM_KP:
-        d->flags = PARAM_F_PER_JOINT | PARAM_F_LIVE;
-        d->offset = (uint8_t)offsetof(joint_config_t, kp);
-        d->min = 0.0f;
-        d->max = 100.0f;
-        return 1;
-    case PARAM_DEADBAND:
-        d->flags = PARAM_F_PER_JOINT | PARAM_F_LIVE;
-        d->offset = (uint8_t)offsetof(joint_config_t, deadband);
-        d->min = 0.0f;
-        d->max = 0.2f;
-        return 1;
-    case PARAM_PATH_TOL:
-        d->flags = PARAM_F_PER_JOINT | PARAM_F_LIVE;
-        d->offset = (uint8_t)offsetof(joint_config_t, path_tol);
-        d->min = 0.001f;
-        d->max = 1.0f;
-        return 1;
-    case PARAM_GOAL_TOL:
-        d->flags = PARAM_F_PER_JOINT | PARAM_F_LIVE;
-        d->offset = (uint8_t)offsetof(joint_config_t, goal_tol);
-        d->min = 0.001f;
-        d->max = 1.0f;
-        return 1;
-    default:
-        return 0;
+    for (uint8_t i = 0; i < sizeof param_rows / sizeof param_rows[0]; i++) {
+        param_row_t r;
+        param_rom_copy(&r, &param_rows[i], sizeof r);
+        if (r.id == id) {
+            d->flags = r.flags;
+            d->offset = r.offset;
+            d->min = r.min;
+            d->max = r.max;
+            return 1;
+        }
     }
+    return 0;
 }
 
 int16_t proto_payload_len(uint8_t type)

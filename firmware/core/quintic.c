@@ -2,32 +2,20 @@
 
 void quintic_eval_tau(const real_t c[6], real_t tau, real_t *q, real_t *d, real_t *s)
 {
-    /* Horner for the value and the derivatives asked for, in one pass
-     * (the tick asks for two of the three: the AVR pays ~130 cycles a float op) */
+    /* Horner for the value and both derivatives in one pass (the slow paths'
+     * evaluation: the tick has its own, in integers, in planner.c) */
     real_t p = c[5], p1 = 0, p2 = 0;
-    if (s) {
-        for (int k = 4; k >= 0; k--) {
-            p2 = p2 * tau + p1;
-            p1 = p1 * tau + p;
-            p = p * tau + c[k];
-        }
-        *s = 2 * p2;
-    } else if (d) {
-        /* the first step of the loop below done by hand: p1 starts at c[5] */
-        p1 = p;
-        p = p * tau + c[4];
-        for (int k = 3; k >= 0; k--) {
-            p1 = p1 * tau + p;
-            p = p * tau + c[k];
-        }
-    } else {
-        for (int k = 4; k >= 0; k--)
-            p = p * tau + c[k];
+    for (int k = 4; k >= 0; k--) {
+        p2 = p2 * tau + p1;
+        p1 = p1 * tau + p;
+        p = p * tau + c[k];
     }
     if (q)
         *q = p;
     if (d)
         *d = p1;
+    if (s)
+        *s = 2 * p2;
 }
 
 void quintic_eval(const real_t c[6], real_t duration, real_t tau,
