@@ -26,6 +26,8 @@ import numpy as np
 # Every wire segment is a quintic: 6 coefficients per joint.
 N_COEFFS = 6
 _K = np.arange(N_COEFFS)
+# _FAC[der][k - der] = k! / (k - der)!: the factor of c_k in the der-th derivative.
+_FAC = [np.prod([_K[der:] - i for i in range(der)], axis=0).astype(float) for der in range(3)]
 
 
 # -- polynomials in tau, coefficients along the last axis ----------------------
@@ -34,13 +36,9 @@ def poly_eval(c: np.ndarray, tau: np.ndarray, der: int = 0) -> np.ndarray:
     c (..., 6) and tau broadcast against c[..., 0]."""
     c = np.asarray(c, float)
     if der:
-        k = _K[der:]
-        fac = np.ones(len(k))
-        for i in range(der):
-            fac = fac * (k - i)
-        c = c[..., der:] * fac
-    out = np.zeros(np.broadcast_shapes(c.shape[:-1], np.shape(tau)))
-    for k in range(c.shape[-1] - 1, -1, -1):
+        c = c[..., der:] * _FAC[der]
+    out = 0.0 * np.asarray(tau, float) + c[..., -1]   # the first Horner step from 0
+    for k in range(c.shape[-1] - 2, -1, -1):
         out = out * tau + c[..., k]
     return out
 
@@ -48,13 +46,14 @@ def poly_eval(c: np.ndarray, tau: np.ndarray, der: int = 0) -> np.ndarray:
 def hermite_coeffs(q0, v0, a0, q1, v1, a1) -> np.ndarray:
     """Quintic from end values and tau-derivatives (already scaled to the
     segment); shapes broadcast, output (..., 6)."""
-    q0, v0, a0, q1, v1, a1 = np.broadcast_arrays(*(np.asarray(x, float) for x in (q0, v0, a0, q1, v1, a1)))
+    q0, v0, a0, q1, v1, a1 = (np.asarray(x, float) for x in (q0, v0, a0, q1, v1, a1))
+    out = np.empty(np.broadcast_shapes(q0.shape, v0.shape, a0.shape, q1.shape, v1.shape, a1.shape) + (6,))
     dq = q1 - q0
-    return np.stack([
-        q0, v0, a0 / 2,
-        10 * dq - 6 * v0 - 4 * v1 - (3 * a0 - a1) / 2,
-        -15 * dq + 8 * v0 + 7 * v1 + (3 * a0 - 2 * a1) / 2,
-        6 * dq - 3 * (v0 + v1) - (a0 - a1) / 2], axis=-1)
+    out[..., 0], out[..., 1], out[..., 2] = q0, v0, a0 / 2
+    out[..., 3] = 10 * dq - 6 * v0 - 4 * v1 - (3 * a0 - a1) / 2
+    out[..., 4] = -15 * dq + 8 * v0 + 7 * v1 + (3 * a0 - 2 * a1) / 2
+    out[..., 5] = 6 * dq - 3 * (v0 + v1) - (a0 - a1) / 2
+    return out
 
 
 def _hermite_cubic_range(f0, f1, d0, d1, h):
@@ -86,18 +85,36 @@ def poly_bounds(c: np.ndarray, der: int = 0, samples: int = 65) -> tuple[np.ndar
     its derivative, exact range of the cubic Hermite between them, padded by
     h^4/384 max|f''''| (the firmware's method with more samples, so a plan
     that passes here passes on the board with margin)."""
+    return _bounds(c, der, der + 1, samples)[0]
+
+
+def position_speed_bounds(c: np.ndarray, samples: int = 65):
+    """(poly_bounds(c, 0), poly_bounds(c, 1)), the same values computed in
+    one pass: on a few segments numpy's per-call cost dominates."""
+    return _bounds(c, 0, 2, samples)
+
+
+def _bounds(c, first: int, stop: int, samples: int):
+    """[(lo, hi) of derivative der for der in first..stop-1]."""
     c = np.asarray(c, float)
     t = np.linspace(0.0, 1.0, samples)
     h = 1.0 / (samples - 1)
-    f = poly_eval(c[..., None, :], t, der)
-    d = poly_eval(c[..., None, :], t, der + 1)
+    # Derivatives first..stop as zero-padded quintics (zeros on top leave Horner's values alone).
+    dc = np.zeros((stop + 1 - first,) + c.shape)
+    for i, der in enumerate(range(first, stop + 1)):
+        dc[i, ..., :N_COEFFS - der] = c[..., der:] * _FAC[der]
+    v = poly_eval(dc[..., None, :], t)                  # (stop + 1 - first, ..., samples)
+    f, d = v[:-1], v[1:]
     lo, hi = _hermite_cubic_range(f[..., :-1], f[..., 1:], d[..., :-1], d[..., 1:], h)
-    if der == 0:
-        m4 = np.maximum(np.abs(24 * c[..., 4]), np.abs(24 * c[..., 4] + 120 * c[..., 5]))
-    else:
-        m4 = np.abs(120 * c[..., 5])
-    pad = h ** 4 / 384 * m4
-    return lo.min(axis=-1) - pad, hi.max(axis=-1) + pad
+    out = []
+    for i, der in enumerate(range(first, stop)):
+        if der == 0:
+            m4 = np.maximum(np.abs(24 * c[..., 4]), np.abs(24 * c[..., 4] + 120 * c[..., 5]))
+        else:
+            m4 = np.abs(120 * c[..., 5])
+        pad = h ** 4 / 384 * m4
+        out.append((lo[i].min(axis=-1) - pad, hi[i].max(axis=-1) + pad))
+    return out
 
 
 # -- the plan ----------------------------------------------------------------

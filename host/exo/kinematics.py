@@ -18,6 +18,9 @@ from .arm import DEFAULT_ARM3, ArmSpec
 # Joint values this far outside a limit are rounding, not a violation (rad).
 LIMIT_TOL = 1e-7
 DEFAULT_SWIVEL = math.radians(155.0)  # seed 001: mean swivel angle over all tasks
+# Exo3 IK: q3 snaps to 0 or pi within this many (a2 + a3)^2 of full stretch or fold.
+_SNAP_EPS = 16 * np.finfo(float).eps
+_SIGNS = np.array([1.0, -1.0])     # the two branches of each Exo3 IK formula
 
 
 class UnreachableError(ValueError):
@@ -150,32 +153,31 @@ class Exo3:
             q3 = 2.0 * np.arctan(np.sqrt(num / den))
         # Within rounding of full stretch (or fold) the sqrt amplifies ~1e-16 m
         # of noise into ~1e-7 rad; snap, so q2 stays consistent with the point.
-        eps = 16 * np.finfo(float).eps * (a2 + a3) ** 2
+        eps = _SNAP_EPS * (a2 + a3) ** 2
         q3 = np.where(np.abs(num) <= eps, 0.0, q3)
         q3 = np.where(np.abs(den) <= eps, np.pi, q3)
-        out = np.empty((p.shape[0], 4, 3))
-        k = 0
-        for sign_r in (1.0, -1.0):
-            q1 = np.arctan2(sign_r * y, sign_r * x)
-            r = sign_r * rho
-            for sign_e in (1.0, -1.0):
-                e = sign_e * q3
-                q2 = np.arctan2(h, r) - np.arctan2(a3 * np.sin(e), a2 + a3 * np.cos(e))
-                out[:, k, 0] = q1
-                out[:, k, 1] = q2
-                out[:, k, 2] = e
-                k += 1
-        return _wrap_into(out, self.spec.q_min, self.spec.q_max)
+        # Both signs at once, columns (+, -): hand in front of / behind the q1
+        # axis for q1 and q2's first term, elbow + / - for q3 (one numpy call
+        # per formula rather than one per branch).
+        q1 = np.arctan2(y[:, None] * _SIGNS, x[:, None] * _SIGNS)      # (N, 2), by hand side
+        ah = np.arctan2(h[:, None], rho[:, None] * _SIGNS)              # (N, 2), by hand side
+        e = q3[:, None] * _SIGNS                                         # (N, 2), by elbow sign
+        ae = np.arctan2(a3 * np.sin(e), a2 + a3 * np.cos(e))
+        out = np.empty((p.shape[0], 2, 2, 3))                            # (N, hand side, elbow, joint)
+        out[..., 0] = q1[:, :, None]
+        out[..., 1] = ah[:, :, None] - ae[:, None, :]
+        out[..., 2] = e[:, None, :]
+        return _wrap_into(out.reshape(-1, 4, 3), self.spec.q_min, self.spec.q_max)
 
     def _solve(self, p: np.ndarray, q_ref: Optional[np.ndarray]):
         cand = self._ik_candidates(p)
         lo, hi = self.spec.q_min, self.spec.q_max
-        ok = np.all((cand >= lo - LIMIT_TOL) & (cand <= hi + LIMIT_TOL) & np.isfinite(cand), axis=2)
+        ok = ((cand >= lo - LIMIT_TOL) & (cand <= hi + LIMIT_TOL) & np.isfinite(cand)).all(axis=2)
         if q_ref is None:
-            pick = np.argmax(ok, axis=1)
+            pick = ok.argmax(axis=1)
         else:
-            dist = np.sum((cand - q_ref[:, None, :]) ** 2, axis=2)
-            pick = np.argmin(np.where(ok, dist, np.inf), axis=1)
+            dist = ((cand - q_ref[:, None, :]) ** 2).sum(axis=2)
+            pick = np.where(ok, dist, np.inf).argmin(axis=1)
         # Not clipped: near a singularity clipping a 1e-9 rad rounding excess
         # would move the hand; values may pass a limit by up to LIMIT_TOL.
         q = cand[np.arange(p.shape[0]), pick]
@@ -228,8 +230,9 @@ class Exo3:
         q = self.ik(p, q_ref)
         q = np.atleast_2d(q)
         dp, ddp = np.atleast_2d(np.asarray(dp, float)), np.atleast_2d(np.asarray(ddp, float))
-        dq = self._solve_J(q, dp)
-        c1, s1, c23, s23, r, h = self._planar(q)
+        pl = self._planar(q)                        # shared by both solves and Jdot
+        dq = self._solve_J(q, dp, pl)
+        c1, s1, c23, s23, r, h = pl
         a3 = self.a3
         q1d, q2d, q3d = dq[:, 0], dq[:, 1], dq[:, 2]
         rd = -h * q2d - a3 * s23 * q3d
@@ -237,28 +240,28 @@ class Exo3:
         w = q2d + q3d
         rdd = -hd * q2d - a3 * c23 * w * q3d      # velocity-product part of r''
         hdd = rd * q2d - a3 * s23 * w * q3d
-        quad = np.stack([
-            -c1 * q1d ** 2 * r - 2 * s1 * q1d * rd + c1 * rdd,
-            -s1 * q1d ** 2 * r + 2 * c1 * q1d * rd + s1 * rdd,
-            self.sigma * hdd], axis=1)
-        ddq = self._solve_J(q, ddp - quad)
+        quad = np.empty_like(dq)
+        quad[:, 0] = -c1 * q1d ** 2 * r - 2 * s1 * q1d * rd + c1 * rdd
+        quad[:, 1] = -s1 * q1d ** 2 * r + 2 * c1 * q1d * rd + s1 * rdd
+        quad[:, 2] = self.sigma * hdd
+        ddq = self._solve_J(q, ddp - quad, pl)
         return q, dq, ddq
 
-    def _solve_J(self, q: np.ndarray, v: np.ndarray) -> np.ndarray:
+    def _solve_J(self, q: np.ndarray, v: np.ndarray, planar=None) -> np.ndarray:
         """J(q)^-1 v in closed form: tangential part gives q1', the planar
-        2x2 (det = a2 a3 sin q3) gives q2', q3'. Zero v gives zero."""
-        c1, s1, c23, s23, r, h = self._planar(q)
+        2x2 (det = a2 a3 sin q3) gives q2', q3'. Zero v gives zero.
+        planar: self._planar(q) when the caller has it already."""
+        c1, s1, c23, s23, r, h = self._planar(q) if planar is None else planar
         t = -s1 * v[:, 0] + c1 * v[:, 1]
         rad = c1 * v[:, 0] + s1 * v[:, 1]
         ver = self.sigma * v[:, 2]
         det = self.a2 * self.a3 * np.sin(q[:, 2])
-        zero = ~np.any(v, axis=1)
+        out = np.empty((q.shape[0], 3))
         with np.errstate(divide="ignore", invalid="ignore"):
-            q1d = t / r
-            q2d = (self.a3 * c23 * rad + self.a3 * s23 * ver) / det
-            q3d = (-r * rad - h * ver) / det
-        out = np.stack([q1d, q2d, q3d], axis=1)
-        out[zero] = 0.0
+            out[:, 0] = t / r
+            out[:, 1] = (self.a3 * c23 * rad + self.a3 * s23 * ver) / det
+            out[:, 2] = (-r * rad - h * ver) / det
+        out[~v.any(axis=1)] = 0.0
         return out
 
     # -- workspace -----------------------------------------------------------

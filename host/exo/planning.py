@@ -21,7 +21,7 @@ from typing import Optional
 import numpy as np
 
 from .arm import DEFAULT_ARM3, ArmSpec
-from .fitting import FitError, Plan, fit_paper, fit_spline, poly_bounds
+from .fitting import FitError, Plan, fit_paper, fit_spline, position_speed_bounds
 from .kinematics import (DEFAULT_SWIVEL, LIMIT_TOL, Exo3, HumanArm5, UnreachableError, _limit_messages,
                          _wrap_into)
 
@@ -90,7 +90,7 @@ def _finish(spec: ArmSpec, coeffs: np.ndarray, u_knots: np.ndarray, duration: Op
     """Check a normalised-time fit against the limits and speeds with the
     board's bound, choose or check the duration, return the Plan."""
     du = np.diff(u_knots)
-    lo_b, hi_b = poly_bounds(coeffs, 0)
+    (lo_b, hi_b), (vlo, vhi) = position_speed_bounds(coeffs)
     lo, hi = spec.q_min + LIMIT_MARGIN / 2, spec.q_max - LIMIT_MARGIN / 2
     for b, over, side in ((lo_b, lo_b < lo, "minimum"), (hi_b, hi_b > hi, "maximum")):
         if over.any():
@@ -100,7 +100,6 @@ def _finish(spec: ArmSpec, coeffs: np.ndarray, u_knots: np.ndarray, duration: Op
             raise PlanningError(
                 f"the plan's segment {k + 1} can take {js.name} to {_deg(b[k, j])} (whole-segment bound, as the "
                 f"board checks it), past its {side} {_deg(lim)}; move the goal or start further inside the limits")
-    vlo, vhi = poly_bounds(coeffs, 1)
     vb = np.maximum(-vlo, vhi)                                    # |dq/dtau| bound per segment, joint
     need = vb / (du[:, None] * SPEED_MARGIN * spec.v_max)         # total duration each needs, s
     t_min = float(need.max())

@@ -68,22 +68,19 @@ def crc16(data: bytes, crc: int = 0xFFFF) -> int:
 
 def cobs_encode(data: bytes) -> bytes:
     """COBS-encode data (no delimiter added); canonical form, as in Cheshire & Baker."""
-    out = bytearray(b"\x00")
-    code_at, code = 0, 1
-    n = len(data)
-    for i, b in enumerate(data):
-        if b == 0:
-            out[code_at] = code
-            code_at, code = len(out), 1
-            out.append(0)
-        else:
-            out.append(b)
-            code += 1
-            if code == 0xFF and i + 1 < n:
-                out[code_at] = code
-                code_at, code = len(out), 1
-                out.append(0)
-    out[code_at] = code
+    # Work per zero-free run (bytes.split) rather than per byte: much faster in Python.
+    out = bytearray()
+    runs = bytes(data).split(b"\x00")
+    last = len(runs) - 1
+    for j, run in enumerate(runs):
+        n, i = len(run), 0
+        while n - i >= 0xFE:                 # full blocks: code 0xFF, no zero implied
+            out.append(0xFF)
+            out += run[i:i + 0xFE]
+            i += 0xFE
+        if j < last or i < n or n == 0:      # a run ending in a full block at the very end needs no more
+            out.append(n - i + 1)
+            out += run[i:]
     return bytes(out)
 
 
@@ -271,7 +268,7 @@ class MessageSpec:
             if f.name not in values:
                 raise ProtocolError(f"{self.name}: field '{f.name}' missing")
             flat = _flatten(values[f.name], f, joints, self.name)
-            out += b"".join(_pack_one(f, v, self.name) for v in flat)
+            out += _pack_field(f, flat, self.name)
         return bytes(out)
 
     def unpack(self, payload: bytes, joints: int | None = None) -> dict[str, Any]:
@@ -342,6 +339,17 @@ def _to_wire(f: FieldSpec, v: Any) -> Any:
     if iv != v or not lo <= iv <= hi:
         raise ProtocolError(f"field '{f.name}': {v!r} is not a {f.type}")
     return iv
+
+
+def _pack_field(f: FieldSpec, flat: list, msg: str) -> bytes:
+    """All values of one field. Plain f32 fields (segment coefficients) go in
+    one struct.pack call; anything it refuses takes the per-value path below."""
+    if f.type == "f32" and f.scale is None:
+        try:
+            return struct.pack(f"<{len(flat)}f", *map(float, flat))
+        except (OverflowError, struct.error, TypeError, ValueError):
+            pass
+    return b"".join(_pack_one(f, v, msg) for v in flat)
 
 
 def _pack_one(f: FieldSpec, v: Any, msg: str) -> bytes:
