@@ -18,6 +18,7 @@ planner picks T afterwards.
 from __future__ import annotations
 
 import json
+import math
 from dataclasses import dataclass, field
 from typing import Callable, Sequence
 
@@ -70,12 +71,13 @@ def _hermite_cubic_range(f0, f1, d0, d1, h):
         qq = -(c + np.copysign(np.sqrt(np.where(real, disc, 0.0)), c))
         r1 = np.where(real, qq / (3 * d), np.nan)     # nan/inf when d = 0: not a root
         r2 = np.where(real, b / qq, np.nan)           # the root that survives d -> 0
-    for s in (r1, r2):
-        inside = (s > 0) & (s < 1)
-        s = np.where(inside, s, 0.0)
-        v = f0 + s * (b + s * (c + s * d))
-        lo = np.where(inside, np.minimum(lo, v), lo)
-        hi = np.where(inside, np.maximum(hi, v), hi)
+    # Both roots in one pass (rows 0, 1); a root outside (0, 1) leaves the range as it is.
+    s = np.stack([r1, r2])
+    inside = (s > 0) & (s < 1)
+    s = np.where(inside, s, 0.0)
+    v = f0 + s * (b + s * (c + s * d))
+    lo = np.minimum(lo, np.where(inside, v, lo).min(axis=0))
+    hi = np.maximum(hi, np.where(inside, v, hi).max(axis=0))
     return lo, hi
 
 
@@ -135,7 +137,7 @@ class Plan:
             if c.shape != (len(self.joints), N_COEFFS):
                 raise ValueError(f"segment coefficients must have shape ({len(self.joints)}, {N_COEFFS}), got {c.shape}")
             d = float(d)
-            if not (np.isfinite(d) and d > 0):
+            if not (math.isfinite(d) and d > 0):
                 raise ValueError(f"segment duration must be positive and finite, got {d}")
             if not np.all(np.isfinite(c)):
                 raise ValueError("segment coefficients must be finite")
@@ -266,11 +268,11 @@ def fit_spline(path: PathFn, error: ErrorFn, tolerance: float, *, max_segments: 
     if not tolerance > 0:
         raise ValueError(f"tolerance must be positive, got {tolerance}")
     u = np.linspace(0.0, 1.0, initial_segments + 1)
-    data = path(u)
+    data = np.stack(path(u))                 # (3, knots, n): q, dq, ddq as one array, fewer numpy calls
     tau = (np.arange(check_points) + 0.5) / check_points
     done_u0: list[np.ndarray] = []
     done_c: list[np.ndarray] = []
-    pending = (u[:-1], u[1:], [x[:-1] for x in data], [x[1:] for x in data])
+    pending = (u[:-1], u[1:], data[:, :-1], data[:, 1:])
     worst, checked = 0.0, 0
     while True:
         u0, u1, d0, d1 = pending
@@ -295,12 +297,9 @@ def fit_spline(path: PathFn, error: ErrorFn, tolerance: float, *, max_segments: 
                            f"{u0[i]:.1%} and {u1[i]:.1%} of the move); it passes too close to a "
                            "singularity (arm straight, or hand on the shoulder-rotation axis) or a limit")
         um = 0.5 * (u0[bad] + u1[bad])
-        dm = path(um)
-        b0 = [x[bad] for x in d0]
-        b1 = [x[bad] for x in d1]
+        dm = np.stack(path(um))
         pending = (np.concatenate([u0[bad], um]), np.concatenate([um, u1[bad]]),
-                   [np.concatenate([a, m]) for a, m in zip(b0, dm)],
-                   [np.concatenate([m, b]) for m, b in zip(dm, b1)])
+                   np.concatenate([d0[:, bad], dm], axis=1), np.concatenate([dm, d1[:, bad]], axis=1))
     u0_all = np.concatenate(done_u0)
     c_all = np.concatenate(done_c)
     order = np.argsort(u0_all)

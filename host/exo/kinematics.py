@@ -114,7 +114,8 @@ class Exo3:
         """Hand position (m) for joint angles q (rad)."""
         qa, single = _as_rows(q, 3, "q")
         c1, s1, _, _, r, h = self._planar(qa)
-        p = np.stack([c1 * r, s1 * r, self.d1 + self.sigma * h], axis=1)
+        p = np.empty((qa.shape[0], 3))
+        p[:, 0], p[:, 1], p[:, 2] = c1 * r, s1 * r, self.d1 + self.sigma * h
         return p[0] if single else p
 
     def elbow(self, q) -> np.ndarray:
@@ -138,9 +139,9 @@ class Exo3:
         return J[0] if single else J
 
     # -- inverse -------------------------------------------------------------
-    def _ik_candidates(self, p: np.ndarray) -> np.ndarray:
+    def _ik_candidates(self, p: np.ndarray, lo: np.ndarray, hi: np.ndarray) -> np.ndarray:
         """All four closed-form solutions (N, 4, 3): hand in front of / behind
-        the q1 axis, elbow +-; angles wrapped towards the limits."""
+        the q1 axis, elbow +-; angles wrapped towards the limits lo, hi."""
         x, y, z = p[:, 0], p[:, 1], p[:, 2]
         rho = np.hypot(x, y)
         h = self.sigma * (z - self.d1)
@@ -156,22 +157,24 @@ class Exo3:
         eps = _SNAP_EPS * (a2 + a3) ** 2
         q3 = np.where(np.abs(num) <= eps, 0.0, q3)
         q3 = np.where(np.abs(den) <= eps, np.pi, q3)
-        # Both signs at once, columns (+, -): hand in front of / behind the q1
-        # axis for q1 and q2's first term, elbow + / - for q3 (one numpy call
-        # per formula rather than one per branch).
-        q1 = np.arctan2(y[:, None] * _SIGNS, x[:, None] * _SIGNS)      # (N, 2), by hand side
-        ah = np.arctan2(h[:, None], rho[:, None] * _SIGNS)              # (N, 2), by hand side
-        e = q3[:, None] * _SIGNS                                         # (N, 2), by elbow sign
+        # Both signs at once, rows (+, -): hand in front of / behind the q1
+        # axis for q1 and q2's first term, elbow + / - for q3. The point axis
+        # stays last so each numpy call runs one long inner loop.
+        S = _SIGNS[:, None]
+        q1 = np.arctan2(S * y, S * x)                       # (2, N), by hand side
+        ah = np.arctan2(h, S * rho)                         # (2, N), by hand side
+        e = S * q3                                          # (2, N), by elbow sign
         ae = np.arctan2(a3 * np.sin(e), a2 + a3 * np.cos(e))
-        out = np.empty((p.shape[0], 2, 2, 3))                            # (N, hand side, elbow, joint)
-        out[..., 0] = q1[:, :, None]
-        out[..., 1] = ah[:, :, None] - ae[:, None, :]
-        out[..., 2] = e[:, None, :]
-        return _wrap_into(out.reshape(-1, 4, 3), self.spec.q_min, self.spec.q_max)
+        out = np.empty((2, 2, 3, p.shape[0]))               # (hand side, elbow, joint, N)
+        out[:, :, 0] = q1[:, None]
+        out[:, :, 1] = ah[:, None] - ae[None, :]
+        out[:, :, 2] = e[None, :]
+        cand = out.transpose(3, 0, 1, 2).reshape(-1, 4, 3)  # a view: (N, 4, 3), k = 2 * side + elbow
+        return _wrap_into(cand, lo, hi)
 
     def _solve(self, p: np.ndarray, q_ref: Optional[np.ndarray]):
-        cand = self._ik_candidates(p)
-        lo, hi = self.spec.q_min, self.spec.q_max
+        lo, hi = self.spec.q_min, self.spec.q_max       # (each access builds an array)
+        cand = self._ik_candidates(p, lo, hi)
         ok = ((cand >= lo - LIMIT_TOL) & (cand <= hi + LIMIT_TOL) & np.isfinite(cand)).all(axis=2)
         if q_ref is None:
             pick = ok.argmax(axis=1)

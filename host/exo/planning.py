@@ -55,10 +55,17 @@ def min_jerk(u: np.ndarray):
     """Normalised minimum-jerk profile s(u) = 10u^3 - 15u^4 + 6u^5 and its first two derivatives."""
     u = np.asarray(u, float)
     u2 = u * u
-    s = u2 * u * (10 - 15 * u + 6 * u2)
+    s = min_jerk_s(u)
     ds = 30 * u2 * (1 - u) ** 2
     dds = 60 * u * (1 - u) * (1 - 2 * u)
     return s, ds, dds
+
+
+def min_jerk_s(u: np.ndarray) -> np.ndarray:
+    """s(u) of min_jerk alone (the fit's error check needs no derivatives)."""
+    u = np.asarray(u, float)
+    u2 = u * u
+    return u2 * u * (10 - 15 * u + 6 * u2)
 
 
 def _vec(x, n: int, what: str) -> np.ndarray:
@@ -199,7 +206,7 @@ def plan_reach(p_from, p_to, duration: Optional[float] = None, tolerance: float 
         return np.clip(q, lo, hi), dq, ddq
 
     def error(u, q):
-        return np.linalg.norm(arm.fk(q) - (p0 + min_jerk(u)[0][:, None] * delta), axis=1)
+        return np.linalg.norm(arm.fk(q) - (p0 + min_jerk_s(u)[:, None] * delta), axis=1)
 
     try:
         fit = fit_spline(path, error, tolerance, max_segments=max_segments)
@@ -245,7 +252,7 @@ def plan_wrist(arm: HumanArm5, spec: ArmSpec, w_from, w_to, swivel: float = DEFA
         return np.clip(q, lo, hi), ds[:, None] * g1, dds[:, None] * g1 + (ds ** 2)[:, None] * g2
 
     def error(u, q):
-        return np.linalg.norm(arm.fk(q) - (w0 + min_jerk(u)[0][:, None] * delta), axis=1)
+        return np.linalg.norm(arm.fk(q) - (w0 + min_jerk_s(u)[:, None] * delta), axis=1)
 
     try:
         fit = fit_spline(path, error, tolerance, max_segments=max_segments)
