@@ -139,7 +139,7 @@ class Plan:
             d = float(d)
             if not (math.isfinite(d) and d > 0):
                 raise ValueError(f"segment duration must be positive and finite, got {d}")
-            if not np.all(np.isfinite(c)):
+            if not np.isfinite(c).all():
                 raise ValueError("segment coefficients must be finite")
             segs.append((d, c))
         if not segs:

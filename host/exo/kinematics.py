@@ -105,7 +105,8 @@ class Exo3:
     def _planar(self, q: np.ndarray):
         c1, s1 = np.cos(q[:, 0]), np.sin(q[:, 0])
         c2, s2 = np.cos(q[:, 1]), np.sin(q[:, 1])
-        c23, s23 = np.cos(q[:, 1] + q[:, 2]), np.sin(q[:, 1] + q[:, 2])
+        q23 = q[:, 1] + q[:, 2]
+        c23, s23 = np.cos(q23), np.sin(q23)
         r = self.a2 * c2 + self.a3 * c23
         h = self.a2 * s2 + self.a3 * s23
         return c1, s1, c23, s23, r, h
