@@ -18,6 +18,7 @@ planner picks T afterwards.
 from __future__ import annotations
 
 import json
+import math
 from dataclasses import dataclass, field
 from typing import Callable, Sequence
 
@@ -26,6 +27,8 @@ import numpy as np
 # Every wire segment is a quintic: 6 coefficients per joint.
 N_COEFFS = 6
 _K = np.arange(N_COEFFS)
+# _FAC[der][k - der] = k! / (k - der)!: the factor of c_k in the der-th derivative.
+_FAC = [np.prod([_K[der:] - i for i in range(der)], axis=0).astype(float) for der in range(3)]
 
 
 # -- polynomials in tau, coefficients along the last axis ----------------------
@@ -34,13 +37,9 @@ def poly_eval(c: np.ndarray, tau: np.ndarray, der: int = 0) -> np.ndarray:
     c (..., 6) and tau broadcast against c[..., 0]."""
     c = np.asarray(c, float)
     if der:
-        k = _K[der:]
-        fac = np.ones(len(k))
-        for i in range(der):
-            fac = fac * (k - i)
-        c = c[..., der:] * fac
-    out = np.zeros(np.broadcast_shapes(c.shape[:-1], np.shape(tau)))
-    for k in range(c.shape[-1] - 1, -1, -1):
+        c = c[..., der:] * _FAC[der]
+    out = 0.0 * np.asarray(tau, float) + c[..., -1]   # the first Horner step from 0
+    for k in range(c.shape[-1] - 2, -1, -1):
         out = out * tau + c[..., k]
     return out
 
@@ -48,13 +47,14 @@ def poly_eval(c: np.ndarray, tau: np.ndarray, der: int = 0) -> np.ndarray:
 def hermite_coeffs(q0, v0, a0, q1, v1, a1) -> np.ndarray:
     """Quintic from end values and tau-derivatives (already scaled to the
     segment); shapes broadcast, output (..., 6)."""
-    q0, v0, a0, q1, v1, a1 = np.broadcast_arrays(*(np.asarray(x, float) for x in (q0, v0, a0, q1, v1, a1)))
+    q0, v0, a0, q1, v1, a1 = (np.asarray(x, float) for x in (q0, v0, a0, q1, v1, a1))
+    out = np.empty(np.broadcast_shapes(q0.shape, v0.shape, a0.shape, q1.shape, v1.shape, a1.shape) + (6,))
     dq = q1 - q0
-    return np.stack([
-        q0, v0, a0 / 2,
-        10 * dq - 6 * v0 - 4 * v1 - (3 * a0 - a1) / 2,
-        -15 * dq + 8 * v0 + 7 * v1 + (3 * a0 - 2 * a1) / 2,
-        6 * dq - 3 * (v0 + v1) - (a0 - a1) / 2], axis=-1)
+    out[..., 0], out[..., 1], out[..., 2] = q0, v0, a0 / 2
+    out[..., 3] = 10 * dq - 6 * v0 - 4 * v1 - (3 * a0 - a1) / 2
+    out[..., 4] = -15 * dq + 8 * v0 + 7 * v1 + (3 * a0 - 2 * a1) / 2
+    out[..., 5] = 6 * dq - 3 * (v0 + v1) - (a0 - a1) / 2
+    return out
 
 
 def _hermite_cubic_range(f0, f1, d0, d1, h):
@@ -71,12 +71,13 @@ def _hermite_cubic_range(f0, f1, d0, d1, h):
         qq = -(c + np.copysign(np.sqrt(np.where(real, disc, 0.0)), c))
         r1 = np.where(real, qq / (3 * d), np.nan)     # nan/inf when d = 0: not a root
         r2 = np.where(real, b / qq, np.nan)           # the root that survives d -> 0
-    for s in (r1, r2):
-        inside = (s > 0) & (s < 1)
-        s = np.where(inside, s, 0.0)
-        v = f0 + s * (b + s * (c + s * d))
-        lo = np.where(inside, np.minimum(lo, v), lo)
-        hi = np.where(inside, np.maximum(hi, v), hi)
+    # Both roots in one pass (rows 0, 1); a root outside (0, 1) leaves the range as it is.
+    s = np.stack([r1, r2])
+    inside = (s > 0) & (s < 1)
+    s = np.where(inside, s, 0.0)
+    v = f0 + s * (b + s * (c + s * d))
+    lo = np.minimum(lo, np.where(inside, v, lo).min(axis=0))
+    hi = np.maximum(hi, np.where(inside, v, hi).max(axis=0))
     return lo, hi
 
 
@@ -86,18 +87,36 @@ def poly_bounds(c: np.ndarray, der: int = 0, samples: int = 65) -> tuple[np.ndar
     its derivative, exact range of the cubic Hermite between them, padded by
     h^4/384 max|f''''| (the firmware's method with more samples, so a plan
     that passes here passes on the board with margin)."""
+    return _bounds(c, der, der + 1, samples)[0]
+
+
+def position_speed_bounds(c: np.ndarray, samples: int = 65):
+    """(poly_bounds(c, 0), poly_bounds(c, 1)), the same values computed in
+    one pass: on a few segments numpy's per-call cost dominates."""
+    return _bounds(c, 0, 2, samples)
+
+
+def _bounds(c, first: int, stop: int, samples: int):
+    """[(lo, hi) of derivative der for der in first..stop-1]."""
     c = np.asarray(c, float)
     t = np.linspace(0.0, 1.0, samples)
     h = 1.0 / (samples - 1)
-    f = poly_eval(c[..., None, :], t, der)
-    d = poly_eval(c[..., None, :], t, der + 1)
+    # Derivatives first..stop as zero-padded quintics (zeros on top leave Horner's values alone).
+    dc = np.zeros((stop + 1 - first,) + c.shape)
+    for i, der in enumerate(range(first, stop + 1)):
+        dc[i, ..., :N_COEFFS - der] = c[..., der:] * _FAC[der]
+    v = poly_eval(dc[..., None, :], t)                  # (stop + 1 - first, ..., samples)
+    f, d = v[:-1], v[1:]
     lo, hi = _hermite_cubic_range(f[..., :-1], f[..., 1:], d[..., :-1], d[..., 1:], h)
-    if der == 0:
-        m4 = np.maximum(np.abs(24 * c[..., 4]), np.abs(24 * c[..., 4] + 120 * c[..., 5]))
-    else:
-        m4 = np.abs(120 * c[..., 5])
-    pad = h ** 4 / 384 * m4
-    return lo.min(axis=-1) - pad, hi.max(axis=-1) + pad
+    out = []
+    for i, der in enumerate(range(first, stop)):
+        if der == 0:
+            m4 = np.maximum(np.abs(24 * c[..., 4]), np.abs(24 * c[..., 4] + 120 * c[..., 5]))
+        else:
+            m4 = np.abs(120 * c[..., 5])
+        pad = h ** 4 / 384 * m4
+        out.append((lo[i].min(axis=-1) - pad, hi[i].max(axis=-1) + pad))
+    return out
 
 
 # -- the plan ----------------------------------------------------------------
@@ -118,9 +137,9 @@ class Plan:
             if c.shape != (len(self.joints), N_COEFFS):
                 raise ValueError(f"segment coefficients must have shape ({len(self.joints)}, {N_COEFFS}), got {c.shape}")
             d = float(d)
-            if not (np.isfinite(d) and d > 0):
+            if not (math.isfinite(d) and d > 0):
                 raise ValueError(f"segment duration must be positive and finite, got {d}")
-            if not np.all(np.isfinite(c)):
+            if not np.isfinite(c).all():
                 raise ValueError("segment coefficients must be finite")
             segs.append((d, c))
         if not segs:
@@ -249,11 +268,11 @@ def fit_spline(path: PathFn, error: ErrorFn, tolerance: float, *, max_segments: 
     if not tolerance > 0:
         raise ValueError(f"tolerance must be positive, got {tolerance}")
     u = np.linspace(0.0, 1.0, initial_segments + 1)
-    data = path(u)
+    data = np.stack(path(u))                 # (3, knots, n): q, dq, ddq as one array, fewer numpy calls
     tau = (np.arange(check_points) + 0.5) / check_points
     done_u0: list[np.ndarray] = []
     done_c: list[np.ndarray] = []
-    pending = (u[:-1], u[1:], [x[:-1] for x in data], [x[1:] for x in data])
+    pending = (u[:-1], u[1:], data[:, :-1], data[:, 1:])
     worst, checked = 0.0, 0
     while True:
         u0, u1, d0, d1 = pending
@@ -278,12 +297,9 @@ def fit_spline(path: PathFn, error: ErrorFn, tolerance: float, *, max_segments: 
                            f"{u0[i]:.1%} and {u1[i]:.1%} of the move); it passes too close to a "
                            "singularity (arm straight, or hand on the shoulder-rotation axis) or a limit")
         um = 0.5 * (u0[bad] + u1[bad])
-        dm = path(um)
-        b0 = [x[bad] for x in d0]
-        b1 = [x[bad] for x in d1]
+        dm = np.stack(path(um))
         pending = (np.concatenate([u0[bad], um]), np.concatenate([um, u1[bad]]),
-                   [np.concatenate([a, m]) for a, m in zip(b0, dm)],
-                   [np.concatenate([m, b]) for m, b in zip(dm, b1)])
+                   np.concatenate([d0[:, bad], dm], axis=1), np.concatenate([dm, d1[:, bad]], axis=1))
     u0_all = np.concatenate(done_u0)
     c_all = np.concatenate(done_c)
     order = np.argsort(u0_all)

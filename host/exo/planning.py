@@ -21,7 +21,7 @@ from typing import Optional
 import numpy as np
 
 from .arm import DEFAULT_ARM3, ArmSpec
-from .fitting import FitError, Plan, fit_paper, fit_spline, poly_bounds
+from .fitting import FitError, Plan, fit_paper, fit_spline, position_speed_bounds
 from .kinematics import (DEFAULT_SWIVEL, LIMIT_TOL, Exo3, HumanArm5, UnreachableError, _limit_messages,
                          _wrap_into)
 
@@ -55,10 +55,17 @@ def min_jerk(u: np.ndarray):
     """Normalised minimum-jerk profile s(u) = 10u^3 - 15u^4 + 6u^5 and its first two derivatives."""
     u = np.asarray(u, float)
     u2 = u * u
-    s = u2 * u * (10 - 15 * u + 6 * u2)
+    s = min_jerk_s(u)
     ds = 30 * u2 * (1 - u) ** 2
     dds = 60 * u * (1 - u) * (1 - 2 * u)
     return s, ds, dds
+
+
+def min_jerk_s(u: np.ndarray) -> np.ndarray:
+    """s(u) of min_jerk alone (the fit's error check needs no derivatives)."""
+    u = np.asarray(u, float)
+    u2 = u * u
+    return u2 * u * (10 - 15 * u + 6 * u2)
 
 
 def _vec(x, n: int, what: str) -> np.ndarray:
@@ -90,7 +97,7 @@ def _finish(spec: ArmSpec, coeffs: np.ndarray, u_knots: np.ndarray, duration: Op
     """Check a normalised-time fit against the limits and speeds with the
     board's bound, choose or check the duration, return the Plan."""
     du = np.diff(u_knots)
-    lo_b, hi_b = poly_bounds(coeffs, 0)
+    (lo_b, hi_b), (vlo, vhi) = position_speed_bounds(coeffs)
     lo, hi = spec.q_min + LIMIT_MARGIN / 2, spec.q_max - LIMIT_MARGIN / 2
     for b, over, side in ((lo_b, lo_b < lo, "minimum"), (hi_b, hi_b > hi, "maximum")):
         if over.any():
@@ -100,7 +107,6 @@ def _finish(spec: ArmSpec, coeffs: np.ndarray, u_knots: np.ndarray, duration: Op
             raise PlanningError(
                 f"the plan's segment {k + 1} can take {js.name} to {_deg(b[k, j])} (whole-segment bound, as the "
                 f"board checks it), past its {side} {_deg(lim)}; move the goal or start further inside the limits")
-    vlo, vhi = poly_bounds(coeffs, 1)
     vb = np.maximum(-vlo, vhi)                                    # |dq/dtau| bound per segment, joint
     need = vb / (du[:, None] * SPEED_MARGIN * spec.v_max)         # total duration each needs, s
     t_min = float(need.max())
@@ -200,7 +206,7 @@ def plan_reach(p_from, p_to, duration: Optional[float] = None, tolerance: float 
         return np.clip(q, lo, hi), dq, ddq
 
     def error(u, q):
-        return np.linalg.norm(arm.fk(q) - (p0 + min_jerk(u)[0][:, None] * delta), axis=1)
+        return np.linalg.norm(arm.fk(q) - (p0 + min_jerk_s(u)[:, None] * delta), axis=1)
 
     try:
         fit = fit_spline(path, error, tolerance, max_segments=max_segments)
@@ -246,7 +252,7 @@ def plan_wrist(arm: HumanArm5, spec: ArmSpec, w_from, w_to, swivel: float = DEFA
         return np.clip(q, lo, hi), ds[:, None] * g1, dds[:, None] * g1 + (ds ** 2)[:, None] * g2
 
     def error(u, q):
-        return np.linalg.norm(arm.fk(q) - (w0 + min_jerk(u)[0][:, None] * delta), axis=1)
+        return np.linalg.norm(arm.fk(q) - (w0 + min_jerk_s(u)[:, None] * delta), axis=1)
 
     try:
         fit = fit_spline(path, error, tolerance, max_segments=max_segments)
