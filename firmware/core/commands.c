@@ -4,6 +4,8 @@
  * being done twice, so a lost ACK never appends a segment twice. */
 #include <string.h>
 #include "commands.h"
+#include "fixed.h"
+#include "joint_fx.h"
 #include "comms.h"
 #include "core_state.h"
 #include "events.h"
@@ -83,7 +85,16 @@ static void send_info(uint16_t seq)
     }
 }
 
-void commands_build_telemetry(proto_telemetry_t *m)
+/* round(x * k2 / 2^25) half away from zero, saturated to +-32767: the wire
+ * code of a fixed-point value, k2 being twice the code's scale (fixed.h) */
+static int16_t wire_code(int32_t x, int32_t k2)
+{
+    const int32_t twice = fx_mul(x, k2);   /* towards zero */
+    const int32_t r = twice >= 0 ? (twice + 1) >> 1 : -((1 - twice) >> 1);   /* no division: avr-gcc calls one */
+    return (int16_t)(r > 32767 ? 32767 : r < -32767 ? -32767 : r);
+}
+
+void commands_build_telemetry(proto_telemetry_codes_t *m)
 {
     m->t_us = core_state.now_us;
     m->state = core_state.state;
@@ -91,12 +102,12 @@ void commands_build_telemetry(proto_telemetry_t *m)
     m->queue_depth = planner_depth();
     m->overruns = core_state.overruns;
     for (uint8_t j = 0; j < CORE_JOINTS; j++) {
-        m->q_meas[j] = core_q_meas(j);
-        m->q_ref[j] = core_q_ref(j);
-        m->u[j] = core_state.u[j];
+        m->q_meas[j] = wire_code(core_state.q_meas_fx[j], 2L * PROTO_SCALE_TELEMETRY_Q_MEAS);
+        m->q_ref[j] = wire_code(core_state.q_ref_fx[j], 2L * PROTO_SCALE_TELEMETRY_Q_REF);
+        m->u[j] = core_state.u[j];   /* scale 1: the code itself */
     }
     for (uint8_t i = 0; i < CORE_LOADCELLS; i++)
-        m->force[i] = core_force(i);
+        m->force[i] = wire_code(core_state.cell_raw[i], settings_fx.force_code_k2);
 }
 
 void comms_send_event(uint8_t kind, uint16_t detail)

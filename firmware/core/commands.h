@@ -28,8 +28,8 @@ void commands_init(void);
 void commands_dispatch(uint8_t version, uint8_t type, uint16_t seq, const uint8_t *payload,
                        uint16_t len, uint16_t crc, uint32_t now_us);
 
-/* Fill a telemetry message from core_state. */
-void commands_build_telemetry(proto_telemetry_t *m);
+/* Fill a telemetry message from core_state: wire codes from its integers. */
+void commands_build_telemetry(proto_telemetry_codes_t *m);
 /* Fill INFO from the configuration in force. */
 void commands_build_info(proto_info_t *m, uint16_t req_seq);
 

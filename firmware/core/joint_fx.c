@@ -4,6 +4,7 @@
 #include "joint_fx.h"
 #include "fixed.h"
 #include "joint_config.h"
+#include "protocol_gen.h"
 #include "safety.h"
 #include "settings.h"
 
@@ -52,6 +53,7 @@ void core_config_derive(void)
     s->frozen_us = (uint32_t)settings.frozen_ms * 1000u;
     s->goal_us = to_u32(settings.goal_time * 1e6f);
     s->cell_limit = scaled(settings.force_limit / REAL_ABS(settings.cell_scale), 0);
+    s->force_code_k2 = fx_from_real(settings.cell_scale * (2 * PROTO_SCALE_TELEMETRY_FORCE));
     for (uint8_t j = 0; j < CORE_JOINTS; j++) {
         const joint_config_t *c = &joint_cfg[j];
         joint_fx_t *f = &joint_fx[j];

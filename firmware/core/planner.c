@@ -8,6 +8,7 @@
 #include <math.h>
 #include "planner.h"
 #include "fixed.h"
+#include "fixed_product.h"
 #include "quintic.h"
 #include "segment_check.h"
 #include "joint_config.h"
@@ -96,7 +97,7 @@ static void load_segment_fx(uint8_t slot)
         for (uint8_t k = 0; k < 6; k++)
             f->m[k] = rounded(ldexp(s->c[j][k], 28 - e));
         f->qz = (int8_t)(e - 4);
-        const real_t r = ldexp(1 / s->duration, e - 4 + 32);   /* = vk * 2^vz */
+        const real_t r = ldexp(inv_us[slot] * 1e6f, e - 4 + 32);   /* 1 / duration * 2^(e+28) = vk * 2^vz */
         frexp(r, &z);                         /* r in [2^(z-1), 2^z): vk in [2^31, 2^32) */
         f->vz = (int8_t)(z - 32);
         f->vk = (uint32_t)ldexp(r, 32 - z);
@@ -110,15 +111,23 @@ static int32_t shifted(int32_t x, int8_t z)
     return z >= 0 ? x << z : x >> -z;
 }
 
+/* fx_mulhi inline: the Horner steps are most of the tick's multiplications */
+static inline __attribute__((always_inline)) int32_t times_tau(int32_t p, uint32_t t)
+{
+    uint16_t mid;
+    const uint32_t r = fx_product_high(p < 0 ? 0u - (uint32_t)p : (uint32_t)p, t, &mid);
+    return p < 0 ? -(int32_t)r : (int32_t)r;
+}
+
 /* Position and velocity of joint j at t (tau * 2^32) of the loaded segment. */
 static void eval_fx(uint8_t j, uint32_t t)
 {
     const joint_fx_seg_t *f = &seg_fx[j];
     int32_t p = f->m[5], p1 = f->m[5];
-    p = fx_mulhi(p, t) + f->m[4];
+    p = times_tau(p, t) + f->m[4];
     for (int8_t k = 3; k >= 0; k--) {
-        p1 = fx_mulhi(p1, t) + p;
-        p = fx_mulhi(p, t) + f->m[k];
+        p1 = times_tau(p1, t) + p;
+        p = times_tau(p, t) + f->m[k];
     }
     fx_q[j] = shifted(p, f->qz);
     fx_v[j] = shifted(fx_mulhi(p1, f->vk), f->vz);

@@ -1,0 +1,111 @@
+/* The 32x32-bit product at the heart of fixed.h, inline for the loops that
+ * need it fast (the trajectory's Horner steps). Not part of the public API. */
+#ifndef FIXED_PRODUCT_H
+#define FIXED_PRODUCT_H
+
+#include <stdint.h>
+
+/* Bytes 2..7 of the unsigned product a * b: the high word returned, bytes 2
+ * and 3 in *mid. On the AVR in assembly, from 13 of the 16 byte products
+ * (the three lowest add under 2^25: byte 3 may come out up to 2 low, the
+ * high word 1 low), ~110 cycles where avr-gcc's 64-bit product takes ~500;
+ * bench/avr/mulhi_check.c compares the two on the simulated chip. */
+static inline __attribute__((always_inline)) uint32_t fx_product_high(uint32_t a, uint32_t b, uint16_t *mid_out)
+{
+#ifdef __AVR__
+    uint32_t r;
+    uint16_t mid;   /* the product's bytes 2 and 3 */
+    uint8_t zero;
+    __asm__(
+        "clr %A[r]\n\t"
+        "clr %B[r]\n\t"
+        "clr %C[r]\n\t"
+        "clr %D[r]\n\t"
+        "clr %A[mid]\n\t"
+        "clr %B[mid]\n\t"
+        "clr %[z]\n\t"
+        "mul %A[a], %C[b]\n\t"
+        "add %A[mid], r0\n\t"
+        "adc %B[mid], r1\n\t"
+        "adc %A[r], %[z]\n\t"
+        "adc %B[r], %[z]\n\t"
+        "adc %C[r], %[z]\n\t"
+        "adc %D[r], %[z]\n\t"
+        "mul %B[a], %B[b]\n\t"
+        "add %A[mid], r0\n\t"
+        "adc %B[mid], r1\n\t"
+        "adc %A[r], %[z]\n\t"
+        "adc %B[r], %[z]\n\t"
+        "adc %C[r], %[z]\n\t"
+        "adc %D[r], %[z]\n\t"
+        "mul %C[a], %A[b]\n\t"
+        "add %A[mid], r0\n\t"
+        "adc %B[mid], r1\n\t"
+        "adc %A[r], %[z]\n\t"
+        "adc %B[r], %[z]\n\t"
+        "adc %C[r], %[z]\n\t"
+        "adc %D[r], %[z]\n\t"
+        "mul %A[a], %D[b]\n\t"
+        "add %B[mid], r0\n\t"
+        "adc %A[r], r1\n\t"
+        "adc %B[r], %[z]\n\t"
+        "adc %C[r], %[z]\n\t"
+        "adc %D[r], %[z]\n\t"
+        "mul %B[a], %C[b]\n\t"
+        "add %B[mid], r0\n\t"
+        "adc %A[r], r1\n\t"
+        "adc %B[r], %[z]\n\t"
+        "adc %C[r], %[z]\n\t"
+        "adc %D[r], %[z]\n\t"
+        "mul %C[a], %B[b]\n\t"
+        "add %B[mid], r0\n\t"
+        "adc %A[r], r1\n\t"
+        "adc %B[r], %[z]\n\t"
+        "adc %C[r], %[z]\n\t"
+        "adc %D[r], %[z]\n\t"
+        "mul %D[a], %A[b]\n\t"
+        "add %B[mid], r0\n\t"
+        "adc %A[r], r1\n\t"
+        "adc %B[r], %[z]\n\t"
+        "adc %C[r], %[z]\n\t"
+        "adc %D[r], %[z]\n\t"
+        "mul %B[a], %D[b]\n\t"
+        "add %A[r], r0\n\t"
+        "adc %B[r], r1\n\t"
+        "adc %C[r], %[z]\n\t"
+        "adc %D[r], %[z]\n\t"
+        "mul %C[a], %C[b]\n\t"
+        "add %A[r], r0\n\t"
+        "adc %B[r], r1\n\t"
+        "adc %C[r], %[z]\n\t"
+        "adc %D[r], %[z]\n\t"
+        "mul %D[a], %B[b]\n\t"
+        "add %A[r], r0\n\t"
+        "adc %B[r], r1\n\t"
+        "adc %C[r], %[z]\n\t"
+        "adc %D[r], %[z]\n\t"
+        "mul %C[a], %D[b]\n\t"
+        "add %B[r], r0\n\t"
+        "adc %C[r], r1\n\t"
+        "adc %D[r], %[z]\n\t"
+        "mul %D[a], %C[b]\n\t"
+        "add %B[r], r0\n\t"
+        "adc %C[r], r1\n\t"
+        "adc %D[r], %[z]\n\t"
+        "mul %D[a], %D[b]\n\t"
+        "add %C[r], r0\n\t"
+        "adc %D[r], r1\n\t"
+        "clr __zero_reg__"
+        : [r] "=&r"(r), [mid] "=&r"(mid), [z] "=&r"(zero)
+        : [a] "r"(a), [b] "r"(b)
+        : "r0");
+    *mid_out = mid;
+    return r;
+#else
+    const uint64_t p = (uint64_t)a * b;
+    *mid_out = (uint16_t)(p >> 16);
+    return (uint32_t)(p >> 32);
+#endif
+}
+
+#endif
