@@ -64,7 +64,9 @@ void core_config_derive(void)
             memcpy((uint8_t *)f + same[i].to, &y, sizeof y);
         }
         f->enc_k = scaled(c->enc_scale / CORE_FILTER_WINDOW, FX_BITS + 10);
-        f->travel = fx_from_real(SAFETY_FROZEN_TRAVEL * REAL_ABS(c->enc_scale));
+        f->travel = fx_from_real(SAFETY_FROZEN_TRAVEL * REAL_ABS(c->enc_scale) / dt);
+        if (f->travel > INT32_MAX / 2)
+            f->travel = INT32_MAX / 2;        /* the sum it is compared with must not overflow */
         const real_t jump = settings.jump_speed * dt / REAL_ABS(c->enc_scale) + SAFETY_JUMP_MARGIN;
         f->jump = jump >= 65535 ? 65535 : (uint16_t)jump;
         if (c->actuator == ACTUATOR_SERVO) {

@@ -14,7 +14,8 @@ typedef struct {
     int32_t q_min, q_max;  /* joint limits (fixed.h) */
     int32_t v_max;         /* rad/s (fixed.h) */
     int32_t path_tol, goal_tol, deadband;  /* rad (fixed.h) */
-    int32_t travel;        /* reference travel that proves an encoder frozen, rad (fixed.h) */
+    int32_t travel;        /* reference travel that proves an encoder frozen, over dt: the
+                            * sum of |v_ref| over ticks that is that travel, rad/s (fixed.h) */
     int32_t gain;          /* servo: us per rad * 2^16; linear: kp, 1/s (fixed.h) */
     int32_t offset;        /* servo: us at q = 0, * 2^16; linear: per mille per rad/s * 2^8 */
     uint16_t jump;         /* counts an encoder may change in one tick */

@@ -539,15 +539,15 @@ void planner_rebase(const real_t q[CORE_JOINTS])
 /* The running segment ended: move on, or come to rest, or stop smoothly. */
 static void segment_finished(void)
 {
-    floats_sync();
     const segment_t *s = &queue[head];
-    real_t q[CORE_JOINTS], v[CORE_JOINTS], a[CORE_JOINTS];
-    eval(s, 1, q, v, a);
     seg_us -= dur_us[head];
     head = (uint8_t)((head + 1) % CORE_QUEUE_LEN);
     count--;
     if (count > 0)
-        return;
+        return;   /* the next one starts where this ended (appended continuous) */
+    floats_sync();
+    real_t q[CORE_JOINTS], v[CORE_JOINTS], a[CORE_JOINTS];
+    eval(s, 1, q, v, a);
     int rest = 1;
     for (uint8_t j = 0; j < CORE_JOINTS; j++) {
         ref_q[j] = q[j];

@@ -38,7 +38,7 @@ static uint16_t prev_raw[CORE_JOINTS];
 static uint8_t have_prev;
 static uint16_t frozen_anchor[CORE_JOINTS];
 static uint32_t frozen_us[CORE_JOINTS];
-static int32_t frozen_travel[CORE_JOINTS]; /* reference travel since the last change (fixed.h) */
+static int32_t frozen_travel[CORE_JOINTS]; /* sum of |v_ref| since the last change: travel / dt (fixed.h) */
 static int32_t speed_q[CORE_JOINTS]; /* q_meas at the start of the speed window (fixed.h) */
 static uint8_t touched;              /* the planner was changed this tick */
 static uint32_t speed_us;            /* time into the speed window */
@@ -255,10 +255,15 @@ static void check_encoders(const core_inputs_t *in)
             frozen_travel[j] = 0;
         } else {
             frozen_us[j] += settings_fx.tick_us;
+            /* travel = dt * sum |v|: the sum is compared, no product per tick; it
+             * stops growing once over the bound (|v| <= v_max: no overflow) */
             const int32_t v = core_state.v_ref_fx[j];
-            frozen_travel[j] += fx_mul(v < 0 ? -v : v, (int32_t)settings_fx.dt);
-            if (settings_fx.frozen_us && frozen_travel[j] > f->travel && frozen_us[j] > settings_fx.frozen_us)
-                safety_raise(FAULT_ENC_FROZEN, j, fx_to_real(frozen_travel[j]), fx_to_real(f->travel));
+            if (frozen_travel[j] <= f->travel)
+                frozen_travel[j] += v < 0 ? -v : v;
+            if (settings_fx.frozen_us && frozen_travel[j] > f->travel && frozen_us[j] > settings_fx.frozen_us) {
+                const real_t dt = fx_to_real((int32_t)settings_fx.dt);
+                safety_raise(FAULT_ENC_FROZEN, j, fx_to_real(frozen_travel[j]) * dt, fx_to_real(f->travel) * dt);
+            }
         }
         prev_raw[j] = raw;
         last_raw[j] = raw;
