@@ -1,10 +1,12 @@
 /* The AVR assembly products of fixed.c against avr-gcc's 64-bit ones, on the
  * simulated chip (tests/test_firmware_build.py runs it): GPIOR2 gets the
  * number of pairs (of 4096, drawn from an LCG, edge cases first) where
- * fx_mulhi_u is off by more than the documented one unit below, or fx_mul
- * (signed, saturating) by more than three; 0xFF on GPIOR0 ends the run. */
+ * fx_mulhi_u or fx_product_16 is off by more than the documented one unit
+ * below, or fx_mul (signed, saturating) by more than three; 0xFF on GPIOR0
+ * ends the run. */
 #include <avr/io.h>
 #include "fixed.h"
+#include "fixed_product.h"
 
 static uint32_t lcg = 12345;
 
@@ -30,6 +32,11 @@ int main(void)
         const uint32_t want = (uint32_t)(((uint64_t)a * b) >> 32);
         const uint32_t got = fx_mulhi_u(a, b);
         if (got > want || want - got > 1)
+            bad++;
+        /* fx_product_16: (a * b16) / 2^16, one unit below at most */
+        const uint16_t b16 = (uint16_t)(b >> (i % 17));
+        const uint32_t want16 = (uint32_t)(((uint64_t)a * b16) >> 16), got16 = fx_product_16(a, b16);
+        if (got16 > want16 || want16 - got16 > 1)
             bad++;
         /* fx_mul: (a * b) / 2^24 towards zero, saturated at the int32 range */
         const int32_t sa = (int32_t)a >> (i % 16), sb = (int32_t)b;

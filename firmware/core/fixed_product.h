@@ -108,4 +108,63 @@ static inline __attribute__((always_inline)) uint32_t fx_product_high(uint32_t a
 #endif
 }
 
+/* (a * b) / 2^16 for a 16-bit b, from 7 of the 8 byte products (the lowest
+ * adds under one unit: the result may come out one low): ~45 cycles. For the
+ * velocity's Horner steps, where 16 bits of tau are plenty. */
+static inline __attribute__((always_inline)) uint32_t fx_product_16(uint32_t a, uint16_t b)
+{
+#ifdef __AVR__
+    uint32_t r;
+    uint8_t low, zero;   /* the product's byte 1: carries only */
+    __asm__(
+        "clr %A[r]\n\t"
+        "clr %B[r]\n\t"
+        "clr %C[r]\n\t"
+        "clr %D[r]\n\t"
+        "clr %A[mid]\n\t"
+        "clr %[z]\n\t"
+        "mul %A[a], %B[b]\n\t"
+        "add %A[mid], r0\n\t"
+        "adc %A[r], r1\n\t"
+        "adc %B[r], %[z]\n\t"
+        "adc %C[r], %[z]\n\t"
+        "adc %D[r], %[z]\n\t"
+        "mul %B[a], %A[b]\n\t"
+        "add %A[mid], r0\n\t"
+        "adc %A[r], r1\n\t"
+        "adc %B[r], %[z]\n\t"
+        "adc %C[r], %[z]\n\t"
+        "adc %D[r], %[z]\n\t"
+        "mul %B[a], %B[b]\n\t"
+        "add %A[r], r0\n\t"
+        "adc %B[r], r1\n\t"
+        "adc %C[r], %[z]\n\t"
+        "adc %D[r], %[z]\n\t"
+        "mul %C[a], %A[b]\n\t"
+        "add %A[r], r0\n\t"
+        "adc %B[r], r1\n\t"
+        "adc %C[r], %[z]\n\t"
+        "adc %D[r], %[z]\n\t"
+        "mul %C[a], %B[b]\n\t"
+        "add %B[r], r0\n\t"
+        "adc %C[r], r1\n\t"
+        "adc %D[r], %[z]\n\t"
+        "mul %D[a], %A[b]\n\t"
+        "add %B[r], r0\n\t"
+        "adc %C[r], r1\n\t"
+        "adc %D[r], %[z]\n\t"
+        "mul %D[a], %B[b]\n\t"
+        "add %C[r], r0\n\t"
+        "adc %D[r], r1\n\t"
+        "clr __zero_reg__"
+        : [r] "=&r"(r), [mid] "=&r"(low), [z] "=&r"(zero)
+        : [a] "r"(a), [b] "r"(b)
+        : "r0");
+    (void)low;
+    return r;
+#else
+    return (uint32_t)(((uint64_t)a * b) >> 16);
+#endif
+}
+
 #endif
