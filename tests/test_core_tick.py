@@ -382,3 +382,26 @@ def test_same_fault_on_a_second_joint_switches_that_joint_off_too(m):
     a.tick(1)
     assert a.s.faults & F["FORCE"]
     assert [a.lib.core_q_ref(j) for j in range(N)] == held       # the held arm is not re-anchored
+
+
+@pytest.mark.parametrize("scale", [5.1e-3, -5.1e-3, 0.05, -0.1, 1e-5])
+def test_measured_angle_is_offset_plus_scale_times_the_mean(m, scale):
+    """The filtered angle in fixed point (one 32x16-bit product; coarse encoders
+    shift it) against offset + scale * mean in double, over a full window."""
+    lib, ffi = m.lib, m.ffi
+    lib.core_init(0, 1)
+    j = 1
+    assert lib.params_set(lib.PARAM_ENC_SCALE, j, scale, 1) == 0
+    inp, out = ffi.new("core_inputs_t *"), ffi.new("core_outputs_t *")
+    raws = [100, 517, 518, 1000, 3, 777, 512, 900]
+    now = 0
+    for r in raws:
+        for k in range(N):
+            inp.enc_raw[k] = 512
+        inp.enc_raw[j] = r
+        now += lib.core_tick_period_us()
+        lib.core_tick(now, inp, out)
+    c = lib.joint_cfg[j]
+    want = c.enc_offset + scale * np.mean(raws)
+    # fixed point: 2^-24 rad, and the scale's 32-bit mantissa
+    assert abs(lib.core_q_meas(j) - want) <= 2 ** -23 + abs(want) * 1e-9

@@ -89,7 +89,13 @@ static void send_info(uint16_t seq)
  * code of a fixed-point value, k2 being twice the code's scale (fixed.h) */
 static int16_t wire_code(int32_t x, int32_t k2)
 {
-    const int32_t twice = fx_mul(x, k2);   /* towards zero */
+    int32_t twice;   /* towards zero */
+    if (k2 >= 0 && k2 < 65536) {   /* the angles' 20000: a 32x16-bit product */
+        const uint32_t m = fx_mul_u16(x < 0 ? 0u - (uint32_t)x : (uint32_t)x, (uint16_t)k2) >> (FX_BITS - 16);
+        twice = x < 0 ? -(int32_t)m : (int32_t)m;
+    } else {
+        twice = fx_mul(x, k2);
+    }
     const int32_t r = twice >= 0 ? (twice + 1) >> 1 : -((1 - twice) >> 1);   /* no division: avr-gcc calls one */
     return (int16_t)(r > 32767 ? 32767 : r < -32767 ? -32767 : r);
 }

@@ -92,9 +92,11 @@ void core_tick(uint32_t now_us, const core_inputs_t *in, core_outputs_t *out)
     core_state.now_us = now_us;
     core_state.ticks++;
     for (uint8_t j = 0; j < CORE_JOINTS; j++) {
-        /* offset + scale * mean (enc_k is scaled by 2^10: sum * 2^14 makes the product's 2^24) */
+        /* offset + scale * mean: a 32x16-bit product (joint_fx.h) */
+        const joint_fx_t *f = &joint_fx[j];
         const uint16_t sum = filter_update(&enc_filter[j], in->enc_raw[j]);
-        core_state.q_meas_fx[j] = joint_fx[j].enc_off + fx_mul(joint_fx[j].enc_k, (int32_t)sum << 14);
+        const int32_t d = (int32_t)(fx_mul_u16(f->enc_k, sum) << f->enc_shift);
+        core_state.q_meas_fx[j] = f->enc_off + (f->enc_neg ? -d : d);
     }
     for (uint8_t i = 0; i < CORE_LOADCELLS; i++)
         if (in->cells_fresh & (1u << i))

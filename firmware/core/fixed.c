@@ -19,6 +19,11 @@ real_t fx_to_real(int32_t v)
     return (real_t)v * ((real_t)1 / (real_t)FX_ONE);
 }
 
+uint32_t fx_mul_u16(uint32_t a, uint16_t b)
+{
+    return fx_product_16(a, b);
+}
+
 uint32_t fx_mulhi_u(uint32_t a, uint32_t b)
 {
     uint16_t mid;

@@ -21,6 +21,9 @@ real_t fx_to_real(int32_t v);
  * saturating. */
 int32_t fx_mul(int32_t a, int32_t b);
 
+/* (a * b) / 2^16 for a 16-bit b (on the AVR to within one unit below). */
+uint32_t fx_mul_u16(uint32_t a, uint16_t b);
+
 /* (a * b) / 2^32, unsigned, rounded down (on the AVR: to within one unit below). */
 uint32_t fx_mulhi_u(uint32_t a, uint32_t b);
 

@@ -63,7 +63,15 @@ void core_config_derive(void)
             const int32_t y = fx_from_real(x);
             memcpy((uint8_t *)f + same[i].to, &y, sizeof y);
         }
-        f->enc_k = scaled(c->enc_scale / CORE_FILTER_WINDOW, FX_BITS + 10);
+        /* angle = offset + (enc_k * sum) / 2^16 << enc_shift: one 32x16-bit product */
+        real_t k = ldexp(REAL_ABS(c->enc_scale) / CORE_FILTER_WINDOW, FX_BITS + 16);
+        f->enc_shift = 0;
+        while (k >= (real_t)4294967040.0 && f->enc_shift < 16) {
+            k *= (real_t)0.5;
+            f->enc_shift++;
+        }
+        f->enc_k = (uint32_t)(k + (real_t)0.5);
+        f->enc_neg = c->enc_scale < 0;
         f->travel = fx_from_real(SAFETY_FROZEN_TRAVEL * REAL_ABS(c->enc_scale) / dt);
         if (f->travel > INT32_MAX / 2)
             f->travel = INT32_MAX / 2;        /* the sum it is compared with must not overflow */

@@ -10,7 +10,9 @@
 
 typedef struct {
     int32_t enc_off;       /* rad at raw 0 (fixed.h) */
-    int32_t enc_k;         /* rad per count of a full filter window's sum, * 2^(FX_BITS+12) */
+    uint32_t enc_k;        /* |rad per count of a full filter window's sum| * 2^(FX_BITS+16-enc_shift) */
+    uint8_t enc_shift;     /* 0 but for encoders coarser than 0.03 rad a count (enc_k fits 32 bits) */
+    uint8_t enc_neg;       /* enc_scale < 0 */
     int32_t q_min, q_max;  /* joint limits (fixed.h) */
     int32_t v_max;         /* rad/s (fixed.h) */
     int32_t path_tol, goal_tol, deadband;  /* rad (fixed.h) */
