@@ -1,7 +1,8 @@
 """Trajectory fidelity: random reaches inside the seed-000 workspace, planned
 by the spline method and by the paper's single least-squares quintic, run
-through the C core's planner compiled in float (the board's precision) at the
-board's tick, as the board would evaluate them. The executed hand path is
+through the C core's planner compiled as for the board (float slow paths, the
+tick's reference in fixed point) at the board's tick, as the board would
+evaluate them. The executed hand path is
 forward kinematics of that joint reference; its deviation from the straight
 start-goal line and its end-point error are the figures."""
 from __future__ import annotations
@@ -33,8 +34,9 @@ FIGURES = {
 
 
 class BoardPlanner:
-    """The core's planner (float) driven the way the board drives it: segments
-    appended while the queue has room, one planner_step per control tick."""
+    """The core's planner (float slow paths, the tick's fixed point) driven the
+    way the board drives it: segments appended while the queue has room, one
+    planner_step per control tick."""
 
     def __init__(self) -> None:
         import cbuild
@@ -45,7 +47,7 @@ class BoardPlanner:
         self.tick_us = int(round(1e6 / self.lib.settings.tick_hz))
         self.seg = self.ffi.new("segment_t *")
         self.bad = self.ffi.new("uint8_t *")
-        self.v = self.ffi.new("real_t[3]")
+        self.v = self.ffi.new("int32_t[3]")
 
     def _append(self, dur: float, c: np.ndarray) -> int:
         self.seg.duration = dur
@@ -54,8 +56,8 @@ class BoardPlanner:
         return self.lib.planner_append(self.seg, self.bad)
 
     def execute(self, plan) -> tuple[np.ndarray | None, int]:
-        """Joint reference at every tick (rad, float32 as the board has it) and
-        the status of the first refused segment (0: all accepted)."""
+        """Joint reference at every tick (rad, in the tick's fixed point as the
+        board has it) and the status of the first refused segment (0: all accepted)."""
         lib, ffi = self.lib, self.ffi
         lib.planner_init(ffi.new("real_t[]", [float(x) for x in plan.start]), self.tick_us)
         segs = plan.segments
@@ -68,7 +70,7 @@ class BoardPlanner:
             k += 1
         lib.planner_start()
         steps = int(plan.duration * 1e6 / self.tick_us) + 10
-        buf = ffi.new("real_t[]", 3 * steps)
+        buf = ffi.new("int32_t[]", 3 * steps)
         n = 0
         while n < steps:
             lib.planner_step(self.tick_us, buf + 3 * n, self.v)
@@ -80,8 +82,8 @@ class BoardPlanner:
                 k += 1
             if lib.planner_mode() == IDLE:
                 break
-        q = np.frombuffer(ffi.buffer(buf, 4 * 3 * n), dtype=np.float32).reshape(n, 3)
-        return q.astype(float), 0
+        q = np.frombuffer(ffi.buffer(buf, 4 * 3 * n), dtype=np.int32).reshape(n, 3)
+        return q / float(1 << 24), 0      # fixed.h: rad * 2^24
 
     def evaluate(self, plan) -> np.ndarray:
         """A one-segment plan the planner refused, evaluated by the core's own
@@ -141,7 +143,8 @@ def run_group(ctx: dict) -> dict[str, Result]:
     ctx["note"] = (f"{used} random reaches in the seed-000 workspace (start and goal: forward kinematics of joint "
                    f"angles drawn inside the limits; {skipped} of {N_REACHES} drawn left out for both methods "
                    f"because their straight line leaves the workspace or crosses a singularity). Each plan runs "
-                   f"through the C core's planner compiled in float (tests/cbuild.py load_motion), as the board "
+                   f"through the C core's planner compiled in float (tests/cbuild.py load_motion; the tick's "
+                   f"reference is fixed point, rad * 2^24), as the board "
                    f"drives it: planner_append while the queue has room, planner_start, planner_step at the "
                    f"{tick_hz:.0f} Hz tick. The executed hand path is forward kinematics of every tick's "
                    f"reference; line deviation is its distance from the start-goal segment, end-point error "

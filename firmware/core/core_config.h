@@ -26,10 +26,11 @@
 /* Load cells at the upper-arm cuff (seed 000, II-A). */
 #define CORE_LOADCELLS 3
 
-/* Default control rate, Hz (the period is 1e6 / rate us). The float tick
- * measured in simavr during a move (bench/RESULTS.md) takes 44 % (median) to
- * 62 % (worst) of a 200 Hz period for 3 joints at 16 MHz; 5 joints get
- * 100 Hz, where their worst tick (50 %) fits. */
+/* Default control rate, Hz (the period is 1e6 / rate us). The tick measured
+ * in simavr during a move (bench/RESULTS.md) takes 19 % (median) to 50 %
+ * (worst: a segment boundary) of a 200 Hz period for 3 joints at 16 MHz;
+ * 5 joints take 15 % to 39 % of a 100 Hz period (at 200 Hz their worst
+ * tick, 79 %, would leave the board too little). */
 #ifndef CORE_TICK_HZ
 #if CORE_JOINTS > 3
 #define CORE_TICK_HZ 100
