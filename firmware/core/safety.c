@@ -190,6 +190,7 @@ uint8_t safety_clear(void)
 {
     if (core_state.state != ARM_FAULT)
         return ST_OK;
+    core_config_derive();   /* a parameter set since the last tick counts already */
     if (persistent_causes())
         return ST_FAULT_ACTIVE;
     uint16_t was = core_state.faults;
