@@ -415,11 +415,11 @@ def test_ctrl_c_during_a_move_stops_the_arm(arm_sim, tmp_path):
     log = tmp_path / "int.csv"
     q0 = np.degrees(status(p)["q_ref"])
     target = q0 + [20, 10, -20]
-    # 240 s simulated (12 s at 20x): Ctrl-C lands mid-move even on a loaded machine (at 80 s it
-    # once arrived after the move had ended, in CI)
-    proc = subprocess.Popen([sys.executable, "-m", "exo.cli", "move", *map(str, target), "--duration", "240",
+    # SIGINT as a terminal delivers it: a test run started in the background inherits it
+    # ignored, and Python then keeps ignoring it (the move simply finished, in such a run)
+    proc = subprocess.Popen([sys.executable, "-m", "exo.cli", "move", *map(str, target), "--duration", "80",
                              "--log", str(log), "--port", p], stdout=subprocess.PIPE, stderr=subprocess.PIPE,
-                            text=True, env=ENV)
+                            text=True, env=ENV, preexec_fn=lambda: signal.signal(signal.SIGINT, signal.SIG_DFL))
     deadline = time.monotonic() + 20
     moving = False
     while time.monotonic() < deadline and not moving:
