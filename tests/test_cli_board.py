@@ -415,11 +415,10 @@ def test_ctrl_c_during_a_move_stops_the_arm(arm_sim, tmp_path):
     log = tmp_path / "int.csv"
     q0 = np.degrees(status(p)["q_ref"])
     target = q0 + [20, 10, -20]
-    # SIGINT as a terminal delivers it: a test run started in the background inherits it
-    # ignored, and Python then keeps ignoring it (the move simply finished, in such a run)
+    # started with SIGINT ignored, as a background job inherits it: exo still stops on it
     proc = subprocess.Popen([sys.executable, "-m", "exo.cli", "move", *map(str, target), "--duration", "80",
                              "--log", str(log), "--port", p], stdout=subprocess.PIPE, stderr=subprocess.PIPE,
-                            text=True, env=ENV, preexec_fn=lambda: signal.signal(signal.SIGINT, signal.SIG_DFL))
+                            text=True, env=ENV, preexec_fn=lambda: signal.signal(signal.SIGINT, signal.SIG_IGN))
     deadline = time.monotonic() + 20
     moving = False
     while time.monotonic() < deadline and not moving:
