@@ -1,4 +1,3 @@
-#include <math.h>
 #include "fixed.h"
 #include "fixed_product.h"
 

@@ -33,11 +33,13 @@ static segment_t scratch;            /* segment under construction (move, stop) 
 static real_t ref_q[CORE_JOINTS], ref_v[CORE_JOINTS], ref_a[CORE_JOINTS];
 
 /* The tick's side: the reference in fixed.h units, and the running segment
- * in integers. An AVR float Horner step costs ~270 cycles, this one ~90.
+ * in integers. An AVR float Horner step costs ~270 cycles; these ~100 (the
+ * position's, 32x32 bits) and ~60 (the velocity's, on 16 bits of tau).
  * Per joint the coefficients are mantissas m = c * 2^(28 - e) with
  * 2^e > sum |c|, so no Horner sum (nor its derivative's, 5x) overflows;
  * position = p * 2^(e - 4) (fixed.h), velocity = p' * vk / 2^32 * 2^vz.
- * Error: a few units of 2^(e - 28), below the float evaluation's 2^(e - 24). */
+ * Position error: a few units of 2^(e - 28), below the float evaluation's
+ * 2^(e - 24); velocity: tau to 2^-17, i.e. |dv/dtau| * 8e-6 more. */
 typedef struct {
     int32_t m[6];
     uint32_t vk;
