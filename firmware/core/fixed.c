@@ -42,7 +42,5 @@ int32_t fx_mul(int32_t a, int32_t b)
 
 int32_t fx_mulhi(int32_t p, uint32_t t)
 {
-    uint16_t mid;
-    const uint32_t r = fx_product_high(p < 0 ? 0u - (uint32_t)p : (uint32_t)p, t, &mid);
-    return p < 0 ? -(int32_t)r : (int32_t)r;
+    return fx_times(p, t);
 }

@@ -167,4 +167,19 @@ static inline __attribute__((always_inline)) uint32_t fx_product_16(uint32_t a, 
 #endif
 }
 
+/* Signed p by an unsigned fraction t: (p * t) / 2^32 (2^16 for fx_times_16),
+ * towards zero; the magnitude through the products above. */
+static inline __attribute__((always_inline)) int32_t fx_times(int32_t p, uint32_t t)
+{
+    uint16_t mid;
+    const uint32_t r = fx_product_high(p < 0 ? 0u - (uint32_t)p : (uint32_t)p, t, &mid);
+    return p < 0 ? -(int32_t)r : (int32_t)r;
+}
+
+static inline __attribute__((always_inline)) int32_t fx_times_16(int32_t p, uint16_t t)
+{
+    const uint32_t r = fx_product_16(p < 0 ? 0u - (uint32_t)p : (uint32_t)p, t);
+    return p < 0 ? -(int32_t)r : (int32_t)r;
+}
+
 #endif

@@ -113,30 +113,17 @@ static int32_t shifted(int32_t x, int8_t z)
     return z >= 0 ? x << z : x >> -z;
 }
 
-/* fx_mulhi inline: the Horner steps are most of the tick's multiplications */
-static inline __attribute__((always_inline)) int32_t times_tau(int32_t p, uint32_t t)
-{
-    uint16_t mid;
-    const uint32_t r = fx_product_high(p < 0 ? 0u - (uint32_t)p : (uint32_t)p, t, &mid);
-    return p < 0 ? -(int32_t)r : (int32_t)r;
-}
-
-static inline __attribute__((always_inline)) int32_t times_tau16(int32_t p, uint16_t t)
-{
-    const uint32_t r = fx_product_16(p < 0 ? 0u - (uint32_t)p : (uint32_t)p, t);
-    return p < 0 ? -(int32_t)r : (int32_t)r;
-}
-
-/* Position and velocity of joint j at t (tau * 2^32) of the loaded segment. */
+/* Position and velocity of joint j at t (tau * 2^32) of the loaded segment;
+ * the products inline (fixed_product.h): they are most of the tick's work. */
 static void eval_fx(uint8_t j, uint32_t t)
 {
     const joint_fx_seg_t *f = &seg_fx[j];
     int32_t p = f->m[5], p1 = f->m[5];
     const uint16_t t16 = (uint16_t)(t >> 16);   /* the velocity needs no more */
-    p = times_tau(p, t) + f->m[4];
+    p = fx_times(p, t) + f->m[4];
     for (int8_t k = 3; k >= 0; k--) {
-        p1 = times_tau16(p1, t16) + p;
-        p = times_tau(p, t) + f->m[k];
+        p1 = fx_times_16(p1, t16) + p;
+        p = fx_times(p, t) + f->m[k];
     }
     fx_q[j] = shifted(p, f->qz);
     fx_v[j] = shifted(fx_mulhi(p1, f->vk), f->vz);
