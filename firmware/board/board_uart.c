@@ -1,6 +1,6 @@
 /* USART0 to the host: interrupt-driven rings both ways, 8N1. Smaller than
- * the Arduino core's HardwareSerial (its classes cost ~600 B of the 32 KB
- * flash budget) and never blocks: writes take only what fits. */
+ * the Arduino core's HardwareSerial (1 KB of the 32 KB flash budget more)
+ * and never blocks: writes take only what fits. */
 #include <avr/interrupt.h>
 #include <avr/io.h>
 #include "board.h"
