@@ -298,10 +298,13 @@ def raw_count(run: Run, j: int, q: float) -> int:
 def test_estop_cuts_all_actuators_in_the_first_tick_and_latches(tmp_path):
     """Bound: all actuators off (enable low, no servo pulse, zero duty) in the first
     control tick that reads the input: <= 1 tick after it is asserted."""
-    with session(tmp_path, [f"estop@{T_FAULT}s", f"estop:release@{T_FAULT + 1}s"]) as run:
+    # held 3 s (board time): the host's CLEAR must land while it is pressed, and at 4x a
+    # loaded CI machine once took longer than the 0.95 s (240 ms of wall clock) it had
+    release = T_FAULT + 3
+    with session(tmp_path, [f"estop@{T_FAULT}s", f"estop:release@{release}s"]) as run:
         run.move_by([8.0, 2.0, 6.0])
         run.wait_board(T_FAULT + 0.05)
-        run.clear_refused(T_FAULT + 1)                              # still pressed
+        run.clear_refused(release)                                  # still pressed
         run.refuses_motion()
         run.wait_board(T_FAULT + 0.3)
         run.moving_until(T_FAULT)
@@ -310,8 +313,8 @@ def test_estop_cuts_all_actuators_in_the_first_tick_and_latches(tmp_path):
         assert any(u != 0 for u in run.rows[k - 1]["u"])           # driving the tick before
         assert all(r["u"] == [0, 0, 0] for r in run.rows[k:])      # off from the fault tick on
         run.stays_stopped(ev["t_us"] * 1e-6 + 0.1, T_FAULT + 0.3, bit=F["ESTOP"])
-        run.wait_board(T_FAULT + 1.2)                               # released a second after
-        rows = run.stays_stopped(ev["t_us"] * 1e-6 + 0.1, T_FAULT + 1.2, bit=F["ESTOP"])
+        run.wait_board(release + 0.2)                               # released
+        rows = run.stays_stopped(ev["t_us"] * 1e-6 + 0.1, release + 0.2, bit=F["ESTOP"])
         assert all(r["u"] == [0, 0, 0] for r in rows)               # released is not cleared
         run.refuses_motion()
         run.telemetry_complete()
