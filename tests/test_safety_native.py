@@ -487,7 +487,7 @@ def test_seized_joint_freed_while_latched_does_not_move_on(tmp_path, hazard):
 def test_encoder_rail_turns_that_joint_off_in_the_same_tick(tmp_path):
     """Bound: ENC_RAIL and joint 2's actuator off in the first tick that reads the rail
     (<= 1 tick); the other joints hold. CLEAR refused while the wire is open."""
-    t_ok = T_FAULT + 1.5
+    t_ok = T_FAULT + 3      # room for the CLEAR on a loaded machine (see the e-stop test)
     with session(tmp_path, [f"encoder2:rail@{T_FAULT}s", f"encoder2:ok@{t_ok}s"]) as run:
         run.move_by([8.0, 2.0, 6.0])
         run.wait_board(T_FAULT + 0.05)
@@ -665,7 +665,7 @@ def test_overspeed_turns_that_joint_off(tmp_path):
 def test_cuff_force_holds(tmp_path):
     """Bound: FORCE at the first load-cell conversion above force_limit (HX711 at 80 Hz:
     <= 12.5 ms + 1 tick after the force appears); hold. CLEAR refused while it lasts."""
-    t_off = T_FAULT + 1.7
+    t_off = T_FAULT + 3     # room for the CLEAR on a loaded machine (see the e-stop test)
     with session(tmp_path, [f"force:80N@{T_FAULT}s", f"force:0@{t_off}s"]) as run:
         limit = run.arm.param("force_limit")
         run.move_by([8.0, 2.0, 6.0])
