@@ -12,8 +12,8 @@
 #define FX_BITS 24
 #define FX_ONE (1L << FX_BITS)
 
-/* x * 2^FX_BITS rounded; saturating; NaN gives INT32_MIN (a clamp then
- * picks the lower bound, as the float code's !(x >= lo) did). */
+/* x * 2^FX_BITS rounded; saturating; NaN gives INT32_MIN, so a clamp to
+ * limits afterwards picks the lower one. */
 int32_t fx_from_real(real_t x);
 real_t fx_to_real(int32_t v);
 
