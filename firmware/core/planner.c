@@ -19,9 +19,6 @@
 #define MIN_MOVE_TIME 0.05f    /* s: shortest move the board plans */
 #define REST_V 1e-6f           /* rad/s: below this an end state counts as rest */
 
-static segment_t queue[CORE_QUEUE_LEN];
-static real_t inv_us[CORE_QUEUE_LEN];  /* 1 / duration in us: tau without a division per tick */
-static uint32_t dur_us[CORE_QUEUE_LEN];/* duration in us, rounded */
 static uint8_t head, count;          /* running segment index, segments queued */
 static real_t cur_tau;               /* tau of the reference in the running segment */
 static uint32_t seg_us;              /* time into the running segment, us */
@@ -32,21 +29,24 @@ static uint8_t done_flag;
 static segment_t scratch;            /* segment under construction (move, stop) */
 static real_t ref_q[CORE_JOINTS], ref_v[CORE_JOINTS], ref_a[CORE_JOINTS];
 
-/* The tick's side: the reference in fixed.h units, and the running segment
- * in integers. An AVR float Horner step costs ~270 cycles; these ~100 (the
- * position's, 32x32 bits) and ~60 (the velocity's, on 16 bits of tau).
- * Per joint the coefficients are mantissas m = c * 2^(28 - e) with
+/* A queued segment as the tick evaluates it, made once when it is queued
+ * (store): per joint the coefficients as mantissas m = c * 2^(28 - e) with
  * 2^e > sum |c|, so no Horner sum (nor its derivative's, 5x) overflows;
- * position = p * 2^(e - 4) (fixed.h), velocity = p' * vk / 2^32 * 2^vz.
- * Position error: a few units of 2^(e - 28), below the float evaluation's
- * 2^(e - 24); velocity: tau to 2^-17, i.e. |dv/dtau| * 8e-6 more. */
+ * position = p * 2^(e - 4) (fixed.h), velocity = p' * vk / 2^32 * 2^(vz + e).
+ * An AVR float Horner step costs ~270 cycles; these ~100 (the position's,
+ * 32x32 bits) and ~60 (the velocity's, on 16 bits of tau). Position error: a
+ * few units of 2^(e - 28), below the float evaluation's 2^(e - 24); velocity:
+ * tau to 2^-17, i.e. |dv/dtau| * 8e-6 more. The slow paths get the floats
+ * back (slot_coeffs), within 2^(e - 29) of the queued ones. */
 typedef struct {
-    int32_t m[6];
-    uint32_t vk;
-    int8_t qz, vz;       /* shifts, left when positive */
-} joint_fx_seg_t;
-static joint_fx_seg_t seg_fx[CORE_JOINTS];
-static uint8_t seg_fx_slot, seg_fx_valid;  /* seg_fx holds queue[seg_fx_slot] */
+    int32_t m[CORE_JOINTS][6];
+    real_t duration, inv_us;   /* s; 1 / duration in us: tau without a division per tick */
+    uint32_t dur_us;           /* duration in us, rounded */
+    uint32_t vk;               /* 2^28 / duration in s = vk * 2^vz, vk in [2^31, 2^32) */
+    int8_t e[CORE_JOINTS], vz;
+    uint8_t rest_end;          /* ends at rest (speed and acceleration) */
+} slot_t;
+static slot_t queue[CORE_QUEUE_LEN];
 static int32_t fx_q[CORE_JOINTS], fx_v[CORE_JOINTS];
 static uint8_t floats_stale;               /* the tick moved fx_q/fx_v on: ref_q/ref_v lag */
 
@@ -72,40 +72,52 @@ static void fx_sync(void)
     }
 }
 
-static void slot_written(uint8_t slot)
-{
-    if (slot == seg_fx_slot)
-        seg_fx_valid = 0;
-}
-
 static int32_t rounded(real_t x)
 {
     return (int32_t)(x >= 0 ? x + (real_t)0.5 : x - (real_t)0.5);
 }
 
-static void load_segment_fx(uint8_t slot)
+static uint32_t duration_us(const segment_t *s)
 {
-    const segment_t *s = &queue[slot];
+    return (uint32_t)(s->duration * 1e6f + 0.5f);
+}
+
+/* Queue s in slot: its mantissas, time base and end state, so the tick
+ * (and a segment boundary in it) converts nothing. */
+static void store(uint8_t slot, const segment_t *s)
+{
+    slot_t *d = &queue[slot];
+    int z = 0;
+    d->duration = s->duration;
+    d->inv_us = 1.0f / (s->duration * 1e6f);
+    d->dur_us = duration_us(s);
+    frexp(d->inv_us * 1e6f, &z);          /* 1 / duration in [2^(z-1), 2^z) */
+    d->vk = (uint32_t)ldexp(d->inv_us * 1e6f, 32 - z);
+    d->vz = (int8_t)(z - 4);
+    d->rest_end = 1;
     for (uint8_t j = 0; j < CORE_JOINTS; j++) {
-        joint_fx_seg_t *f = &seg_fx[j];
-        real_t sum = 0;
+        real_t sum = 0, v, a;
         for (uint8_t k = 0; k < 6; k++)
             sum += REAL_ABS(s->c[j][k]);
-        int e = 0, z = 0;
+        int e = 0;
         frexp(sum, &e);                       /* sum < 2^e */
         /* finer than 2^-48 rad buys nothing; validated segments stay far below
          * 2^20 (a quintic within +-3.2 rad on [0, 1] has |c| < 3.2 * 2^11) */
         e = e < -20 ? -20 : e > 20 ? 20 : e;
         for (uint8_t k = 0; k < 6; k++)
-            f->m[k] = rounded(ldexp(s->c[j][k], 28 - e));
-        f->qz = (int8_t)(e - 4);
-        const real_t r = ldexp(inv_us[slot] * 1e6f, e - 4 + 32);   /* 1 / duration * 2^(e+28) = vk * 2^vz */
-        frexp(r, &z);                         /* r in [2^(z-1), 2^z): vk in [2^31, 2^32) */
-        f->vz = (int8_t)(z - 32);
-        f->vk = (uint32_t)ldexp(r, 32 - z);
+            d->m[j][k] = rounded(ldexp(s->c[j][k], 28 - e));
+        d->e[j] = (int8_t)e;
+        quintic_eval(s->c[j], s->duration, 1, 0, &v, &a);
+        if (REAL_ABS(v) > REST_V || REAL_ABS(a) > 1e-4f)
+            d->rest_end = 0;
     }
-    seg_fx_slot = slot;
-    seg_fx_valid = 1;
+}
+
+/* The slow paths' floats of joint j in a queued segment. */
+static void slot_coeffs(const slot_t *s, uint8_t j, real_t c[6])
+{
+    for (uint8_t k = 0; k < 6; k++)
+        c[k] = ldexp((real_t)s->m[j][k], s->e[j] - 28);
 }
 
 static int32_t shifted(int32_t x, int8_t z)
@@ -113,26 +125,22 @@ static int32_t shifted(int32_t x, int8_t z)
     return z >= 0 ? x << z : x >> -z;
 }
 
-/* Position and velocity of joint j at t (tau * 2^32) of the loaded segment;
- * the products inline (fixed_product.h): they are most of the tick's work. */
-static void eval_fx(uint8_t j, uint32_t t)
+/* Position and velocity of joint j at t (tau * 2^32) of segment s; the
+ * products inline (fixed_product.h): they are most of the tick's work. */
+static void eval_fx(const slot_t *s, uint8_t j, uint32_t t)
 {
-    const joint_fx_seg_t *f = &seg_fx[j];
-    int32_t p = f->m[5], p1 = f->m[5];
+    const int32_t *m = s->m[j];
+    int32_t p = m[5], p1 = m[5];
     const uint16_t t16 = (uint16_t)(t >> 16);   /* the velocity needs no more */
-    p = fx_times(p, t) + f->m[4];
+    p = fx_times(p, t) + m[4];
     for (int8_t k = 3; k >= 0; k--) {
         p1 = fx_times_16(p1, t16) + p;
-        p = fx_times(p, t) + f->m[k];
+        p = fx_times(p, t) + m[k];
     }
-    fx_q[j] = shifted(p, f->qz);
-    fx_v[j] = shifted(fx_mulhi(p1, f->vk), f->vz);
+    fx_q[j] = shifted(p, (int8_t)(s->e[j] - 4));
+    fx_v[j] = shifted(fx_mulhi(p1, s->vk), (int8_t)(s->vz + s->e[j]));
 }
 
-static uint32_t duration_us(const segment_t *s)
-{
-    return (uint32_t)(s->duration * 1e6f + 0.5f);
-}
 
 static uint8_t check(const segment_t *s, uint8_t *bad_joint)
 {
@@ -158,6 +166,15 @@ static void eval(const segment_t *s, real_t tau, real_t q[], real_t v[], real_t 
         quintic_eval(s->c[j], s->duration, tau, q ? &q[j] : 0, v ? &v[j] : 0, a ? &a[j] : 0);
 }
 
+static void eval_slot(const slot_t *s, real_t tau, real_t q[], real_t v[], real_t a[])
+{
+    real_t c[6];
+    for (uint8_t j = 0; j < CORE_JOINTS; j++) {
+        slot_coeffs(s, j, c);
+        quintic_eval(c, s->duration, tau, q ? &q[j] : 0, v ? &v[j] : 0, a ? &a[j] : 0);
+    }
+}
+
 static void rest_at(const real_t q[])
 {
     for (uint8_t j = 0; j < CORE_JOINTS; j++) {
@@ -171,7 +188,6 @@ static void rest_at(const real_t q[])
 void planner_init(const real_t q0[CORE_JOINTS], uint32_t period_us)
 {
     tick_us = period_us ? period_us : 1;
-    seg_fx_valid = 0;
     head = count = 0;
     seg_us = 0;
     mode = PLAN_IDLE;
@@ -190,7 +206,7 @@ static void tail_state(real_t q[], real_t v[], real_t a[])
         }
         return;
     }
-    eval(&queue[(head + count - 1) % CORE_QUEUE_LEN], 1, q, v, a);
+    eval_slot(&queue[(head + count - 1) % CORE_QUEUE_LEN], 1, q, v, a);
 }
 
 static int near(real_t x, real_t y, real_t tol)
@@ -229,10 +245,7 @@ uint8_t planner_append(const segment_t *s, uint8_t *bad_joint)
         }
     }
     uint8_t slot = (uint8_t)((head + count) % CORE_QUEUE_LEN);
-    slot_written(slot);
-    queue[slot] = *s;
-    inv_us[slot] = 1.0f / (s->duration * 1e6f);
-    dur_us[slot] = duration_us(s);
+    store(slot, s);
     count++;
     return ST_OK;
 }
@@ -265,10 +278,7 @@ static void run_scratch(uint8_t new_mode)
 {
     head = 0;
     count = 1;
-    slot_written(0);
-    queue[0] = scratch;
-    inv_us[0] = 1.0f / (scratch.duration * 1e6f);
-    dur_us[0] = duration_us(&scratch);
+    store(0, &scratch);
     seg_us = 0;
     cur_tau = 0;
     mode = new_mode;
@@ -278,9 +288,7 @@ static void run_scratch(uint8_t new_mode)
 static void refresh_accel(void)
 {
     if ((mode == PLAN_RUNNING || mode == PLAN_STOPPING) && count > 0) {
-        const segment_t *s = &queue[head];
-        for (uint8_t j = 0; j < CORE_JOINTS; j++)
-            quintic_eval(s->c[j], s->duration, cur_tau, 0, 0, &ref_a[j]);
+        eval_slot(&queue[head], cur_tau, 0, 0, ref_a);
     }
 }
 
@@ -417,7 +425,7 @@ uint8_t planner_move_to(const real_t q[CORE_JOINTS], real_t duration, uint8_t *b
     done_flag = 0;
     run_scratch(PLAN_RUNNING);
     seg_us = late_us;
-    cur_tau = (real_t)late_us * inv_us[0];
+    cur_tau = (real_t)late_us * queue[0].inv_us;
     return ST_OK;
 }
 
@@ -493,10 +501,7 @@ static uint8_t stop_then_go(const real_t q[CORE_JOINTS])
     if (t < MIN_MOVE_TIME)
         t = MIN_MOVE_TIME;
     build_from(end, 0, 0, q, t * (1 + 1e-6f));
-    slot_written(1);
-    queue[1] = scratch;
-    inv_us[1] = 1.0f / (scratch.duration * 1e6f);
-    dur_us[1] = duration_us(&scratch);
+    store(1, &scratch);
     count = 2;
     done_flag = 0;
     return ST_OK;
@@ -535,32 +540,34 @@ void planner_rebase(const real_t q[CORE_JOINTS])
 /* The running segment ended: move on, or come to rest, or stop smoothly. */
 static void segment_finished(void)
 {
-    const segment_t *s = &queue[head];
-    seg_us -= dur_us[head];
+    const slot_t *s = &queue[head];
+    seg_us -= s->dur_us;
     head = (uint8_t)((head + 1) % CORE_QUEUE_LEN);
     count--;
     if (count > 0)
         return;   /* the next one starts where this ended (appended continuous) */
-    floats_sync();
-    real_t q[CORE_JOINTS], v[CORE_JOINTS], a[CORE_JOINTS];
-    eval(s, 1, q, v, a);
-    int rest = 1;
-    for (uint8_t j = 0; j < CORE_JOINTS; j++) {
-        ref_q[j] = q[j];
-        ref_v[j] = v[j];
-        ref_a[j] = a[j];
-        if (REAL_ABS(v[j]) > REST_V || REAL_ABS(a[j]) > 1e-4f)
-            rest = 0;
-    }
     seg_us = 0;
-    if (rest || mode == PLAN_STOPPING) {
+    if (s->rest_end || mode == PLAN_STOPPING) {
+        /* at rest at q(1), the sum of the mantissas: no float in the tick */
+        for (uint8_t j = 0; j < CORE_JOINTS; j++) {
+            int32_t q1 = 0;
+            for (uint8_t k = 0; k < 6; k++)
+                q1 += s->m[j][k];
+            fx_q[j] = shifted(q1, (int8_t)(s->e[j] - 4));
+            fx_v[j] = 0;
+            ref_q[j] = fx_to_real(fx_q[j]);
+            ref_v[j] = ref_a[j] = 0;
+        }
+        floats_stale = 0;
         mode = PLAN_IDLE;
-        rest_at(q);
         done_flag = 1;
-    } else {
-        mode = PLAN_RUNNING;   /* planner_stop needs a moving mode to build the stop */
-        planner_stop();
+        return;
     }
+    /* the queue ran dry while moving: stop smoothly from the end state */
+    eval_slot(s, 1, ref_q, ref_v, ref_a);
+    floats_stale = 0;
+    mode = PLAN_RUNNING;   /* planner_stop needs a moving mode to build the stop */
+    planner_stop();
     fx_sync();
 }
 
@@ -570,16 +577,15 @@ void planner_step(uint32_t dt_us, int32_t q[CORE_JOINTS], int32_t v[CORE_JOINTS]
     if (mode == PLAN_RUNNING || mode == PLAN_STOPPING) {
         steps++;
         seg_us += tick_us;
-        while (count > 0 && seg_us >= dur_us[head])
+        while (count > 0 && seg_us >= queue[head].dur_us)
             segment_finished();
         if (count > 0 && (mode == PLAN_RUNNING || mode == PLAN_STOPPING)) {
-            if (!seg_fx_valid || seg_fx_slot != head)
-                load_segment_fx(head);
-            const real_t tau = (real_t)seg_us * inv_us[head];
+            const slot_t *s = &queue[head];
+            const real_t tau = (real_t)seg_us * s->inv_us;
             const real_t t = ldexp(tau, 32);
             cur_tau = tau;
             for (uint8_t j = 0; j < CORE_JOINTS; j++)
-                eval_fx(j, t < (real_t)4294967040.0 ? (uint32_t)t : 0xFFFFFF00u);
+                eval_fx(s, j, t < (real_t)4294967040.0 ? (uint32_t)t : 0xFFFFFF00u);
             floats_stale = 1;
         }
     }
