@@ -20,7 +20,6 @@
 #define REST_V 1e-6f           /* rad/s: below this an end state counts as rest */
 
 static uint8_t head, count;          /* running segment index, segments queued */
-static real_t cur_tau;               /* tau of the reference in the running segment */
 static uint32_t seg_us;              /* time into the running segment, us */
 static uint32_t steps;               /* ticks stepped while moving (detects ticks run in a yield) */
 static uint32_t tick_us;             /* control period, us */
@@ -280,7 +279,6 @@ static void run_scratch(uint8_t new_mode)
     count = 1;
     store(0, &scratch);
     seg_us = 0;
-    cur_tau = 0;
     mode = new_mode;
 }
 
@@ -288,7 +286,7 @@ static void run_scratch(uint8_t new_mode)
 static void refresh_accel(void)
 {
     if ((mode == PLAN_RUNNING || mode == PLAN_STOPPING) && count > 0) {
-        eval_slot(&queue[head], cur_tau, 0, 0, ref_a);
+        eval_slot(&queue[head], (real_t)seg_us * queue[head].inv_us, 0, 0, ref_a);
     }
 }
 
@@ -425,7 +423,6 @@ uint8_t planner_move_to(const real_t q[CORE_JOINTS], real_t duration, uint8_t *b
     done_flag = 0;
     run_scratch(PLAN_RUNNING);
     seg_us = late_us;
-    cur_tau = (real_t)late_us * queue[0].inv_us;
     return ST_OK;
 }
 
@@ -581,9 +578,7 @@ void planner_step(uint32_t dt_us, int32_t q[CORE_JOINTS], int32_t v[CORE_JOINTS]
             segment_finished();
         if (count > 0 && (mode == PLAN_RUNNING || mode == PLAN_STOPPING)) {
             const slot_t *s = &queue[head];
-            const real_t tau = (real_t)seg_us * s->inv_us;
-            const real_t t = ldexp(tau, 32);
-            cur_tau = tau;
+            const real_t t = ldexp((real_t)seg_us * s->inv_us, 32);   /* tau * 2^32 */
             for (uint8_t j = 0; j < CORE_JOINTS; j++)
                 eval_fx(s, j, t < (real_t)4294967040.0 ? (uint32_t)t : 0xFFFFFF00u);
             floats_stale = 1;
