@@ -40,10 +40,9 @@ static const struct { uint8_t from, to; } same[] = {
     {offsetof(joint_config_t, deadband), offsetof(joint_fx_t, deadband)},
 };
 
-void core_config_derive(void)
+/* Out of line: the check below runs every tick, without this one's register saves. */
+static void __attribute__((noinline)) derive(void)
 {
-    if (!changed)
-        return;
     changed = 0;
     settings_fx_t *s = &settings_fx;
     s->tick_us = 1000000UL / (settings.tick_hz ? settings.tick_hz : CORE_TICK_HZ);
@@ -85,4 +84,10 @@ void core_config_derive(void)
             f->offset = scaled(1000 / c->v_max, 8);
         }
     }
+}
+
+void core_config_derive(void)
+{
+    if (changed)
+        derive();
 }

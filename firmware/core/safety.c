@@ -20,7 +20,6 @@
 
 #define RAIL_LO 2              /* counts: at or below, the wire is open or shorted */
 #define RAIL_HI 1021
-#define FROZEN_MIN_CHANGE 1    /* counts: any change proves the encoder is alive */
 #define LIMIT_MARGIN_FX ((int32_t)(SAFETY_LIMIT_MARGIN * FX_ONE + 0.5f))
 #define SPEED_WINDOW_US 250000u/* window of the measured-speed estimate */
 #define SPEED_FACTOR 1.5f      /* measured speed above this times v_max is over-speed */
@@ -34,12 +33,19 @@
 static uint8_t hello_pending;       /* hello received, enable once sensors are plausible */
 static uint8_t off_mask;            /* joints switched off by a fault */
 static uint8_t estop_latched;
-static uint16_t prev_raw[CORE_JOINTS];
+/* Per-joint state of the checks, one struct a joint: the tick walks it with
+ * one pointer (indexing five arrays costs more on the AVR). */
+typedef struct {
+    uint16_t raw;          /* last encoder reading, counts (jump check, causes on clear) */
+    uint16_t anchor;       /* reading when the frozen watch last restarted, counts */
+    uint32_t since;        /* frozen_clock then, us */
+    int32_t travel;        /* sum of |v_ref| since then: travel / dt (fixed.h) */
+    int32_t speed_q;       /* q_meas at the start of the speed window (fixed.h) */
+} watch_t;
+static watch_t watch[CORE_JOINTS];
+static uint32_t frozen_clock;        /* tick_us summed over the encoder checks, us: frozen_clock -
+                                      * since is the time a reading stood (no sum per joint) */
 static uint8_t have_prev;
-static uint16_t frozen_anchor[CORE_JOINTS];
-static uint32_t frozen_us[CORE_JOINTS];
-static int32_t frozen_travel[CORE_JOINTS]; /* sum of |v_ref| since the last change: travel / dt (fixed.h) */
-static int32_t speed_q[CORE_JOINTS]; /* q_meas at the start of the speed window (fixed.h) */
 static uint8_t touched;              /* the planner was changed this tick */
 static uint32_t speed_us;            /* time into the speed window */
 static uint8_t goal_pending;
@@ -68,9 +74,10 @@ void safety_init(uint16_t boot_faults)
     window_ticks = 0;
     speed_us = 0;
     filled = 0;
+    frozen_clock = 0;
     for (uint8_t j = 0; j < CORE_JOINTS; j++) {
-        frozen_us[j] = 0;
-        frozen_travel[j] = 0;
+        watch[j].since = 0;
+        watch[j].travel = 0;
     }
     core_state.state = ARM_DISABLED;
     core_state.faults = boot_faults;     /* informational (watchdog), not latched */
@@ -137,30 +144,37 @@ void safety_raise(uint16_t fault, uint8_t joint, real_t value, real_t bound)
     set_state(ARM_FAULT);
 }
 
-/* Encoder plausibility that persists (checked again on clear). */
-static uint16_t encoder_condition(uint8_t j, uint16_t raw)
+/* Encoder plausibility that persists (checked again on clear). Always inline:
+ * the tick's copy then needs no call and no reload of the joint's config. */
+static inline __attribute__((always_inline)) uint16_t encoder_condition(const joint_config_t *c, uint16_t raw)
 {
-    if (raw <= RAIL_LO || raw >= RAIL_HI)
+    if ((uint16_t)(raw - (RAIL_LO + 1)) > RAIL_HI - RAIL_LO - 2)   /* raw <= RAIL_LO || raw >= RAIL_HI */
         return FAULT_ENC_RAIL;
-    if (raw < joint_cfg[j].enc_raw_min || raw > joint_cfg[j].enc_raw_max)
+    if (raw < c->enc_raw_min || raw > c->enc_raw_max)
         return FAULT_ENC_RANGE;
     return 0;
 }
 
-static int outside_limits(uint8_t j)
+static inline int outside_limits(const joint_fx_t *f, int32_t q)
 {
-    return core_state.q_meas_fx[j] < joint_fx[j].q_min - LIMIT_MARGIN_FX ||
-           core_state.q_meas_fx[j] > joint_fx[j].q_max + LIMIT_MARGIN_FX;
+    return q < f->q_min - LIMIT_MARGIN_FX || q > f->q_max + LIMIT_MARGIN_FX;
 }
 
-static int force_over(uint8_t i)
+static inline int force_over(int32_t r, int32_t limit)
 {
-    const int32_t r = core_state.cell_raw[i];
-    return r > settings_fx.cell_limit || r < -settings_fx.cell_limit;
+    return r > limit || r < -limit;
 }
 
 static uint8_t last_estop;
-static uint16_t last_raw[CORE_JOINTS];
+
+/* Causes of joint j that are still present (its last reading, where it is). */
+static uint16_t joint_causes(uint8_t j)
+{
+    uint16_t c = encoder_condition(&joint_cfg[j], watch[j].raw);
+    if (outside_limits(&joint_fx[j], core_state.q_meas_fx[j]))
+        c |= FAULT_LIMIT;
+    return c;
+}
 
 /* Causes that are still present now. */
 static uint16_t persistent_causes(void)
@@ -168,13 +182,10 @@ static uint16_t persistent_causes(void)
     uint16_t c = 0;
     if (last_estop)
         c |= FAULT_ESTOP;
-    for (uint8_t j = 0; j < CORE_JOINTS; j++) {
-        c |= encoder_condition(j, last_raw[j]);
-        if (outside_limits(j))
-            c |= FAULT_LIMIT;
-    }
+    for (uint8_t j = 0; j < CORE_JOINTS; j++)
+        c |= joint_causes(j);
     for (uint8_t i = 0; i < CORE_LOADCELLS; i++)
-        if (force_over(i))
+        if (force_over(core_state.cell_raw[i], settings_fx.cell_limit))
             c |= FAULT_FORCE;
     return c;
 }
@@ -201,10 +212,11 @@ uint8_t safety_clear(void)
     off_mask = 0;
     estop_latched = 0;
     speed_us = 0;                        /* what a joint did while off is no speed */
+    frozen_clock = 0;
     for (uint8_t j = 0; j < CORE_JOINTS; j++) {
-        frozen_us[j] = 0;
-        frozen_travel[j] = 0;
-        speed_q[j] = core_state.q_meas_fx[j];
+        watch[j].since = 0;
+        watch[j].travel = 0;
+        watch[j].speed_q = core_state.q_meas_fx[j];
     }
     comms_send_event(EV_CLEARED, was);
     set_state(ARM_IDLE);
@@ -231,78 +243,115 @@ void safety_motion_done(void)
     goal_us = 0;
 }
 
+/* The fault reports, out of line: their floats would crowd the tick's loops. */
+static void __attribute__((noinline)) raise_counts(uint16_t fault, uint8_t j, uint16_t value, uint16_t bound)
+{
+    safety_raise(fault, j, value, bound);
+}
+
+static void __attribute__((noinline)) raise_fx(uint16_t fault, uint8_t j, int32_t value, real_t bound)
+{
+    safety_raise(fault, j, fx_to_real(value), bound);
+}
+
+/* travel * dt and bound * dt in rad: dt * 2^-48 scales both sums (fixed.h
+ * units twice; a power of two, so as exact as two fx_to_real). */
+static void __attribute__((noinline)) raise_frozen(uint8_t j, int32_t travel, int32_t bound)
+{
+    const real_t k = (real_t)(int32_t)settings_fx.dt * ((real_t)1 / FX_ONE / FX_ONE);
+    safety_raise(FAULT_ENC_FROZEN, j, (real_t)travel * k, (real_t)bound * k);
+}
+
 static void check_encoders(const core_inputs_t *in)
 {
-    for (uint8_t j = 0; j < CORE_JOINTS; j++) {
-        const joint_config_t *c = &joint_cfg[j];
-        const joint_fx_t *f = &joint_fx[j];
-        uint16_t raw = in->enc_raw[j];
-        uint16_t cond = encoder_condition(j, raw);
+    const uint16_t *r = in->enc_raw;
+    const int32_t *v = core_state.v_ref_fx;
+    const joint_config_t *c = joint_cfg;
+    const joint_fx_t *f = joint_fx;
+    watch_t *w = watch;
+    uint8_t bit = 1;
+    frozen_clock += settings_fx.tick_us;
+    for (uint8_t j = 0; j < CORE_JOINTS; j++, r++, v++, c++, f++, w++, bit <<= 1) {
+        const uint16_t raw = *r;
+        const uint16_t cond = encoder_condition(c, raw);
         if (cond)
-            safety_raise(cond, j, (real_t)raw, cond == FAULT_ENC_RAIL ? (real_t)(raw <= RAIL_LO ? RAIL_LO : RAIL_HI)
-                                                                      : (real_t)(raw < c->enc_raw_min ? c->enc_raw_min : c->enc_raw_max));
-        if (have_prev) {
-            /* f->jump: the counts jump_speed allows in one tick, plus noise (joint_fx.c) */
-            const uint16_t step = raw > prev_raw[j] ? raw - prev_raw[j] : prev_raw[j] - raw;
-            if (step > f->jump)
-                safety_raise(FAULT_ENC_JUMP, j, step, f->jump);
+            raise_counts(cond, j, raw, cond == FAULT_ENC_RAIL ? (raw <= RAIL_LO ? RAIL_LO : RAIL_HI)
+                                                              : (raw < c->enc_raw_min ? c->enc_raw_min : c->enc_raw_max));
+        if (raw != w->raw) {           /* no step, no jump */
+            if (have_prev) {
+                /* f->jump: the counts jump_speed allows in one tick, plus noise (joint_fx.c) */
+                const uint16_t step = raw > w->raw ? raw - w->raw : w->raw - raw;
+                if (step > f->jump)
+                    raise_counts(FAULT_ENC_JUMP, j, step, f->jump);
+            }
+            w->raw = raw;
         }
         /* frozen: the reference travelled several counts (for at least frozen_ms)
-         * and the reading never changed. A stalled joint looks the same. */
-        uint16_t change = raw > frozen_anchor[j] ? raw - frozen_anchor[j] : frozen_anchor[j] - raw;
-        if (change >= FROZEN_MIN_CHANGE || (off_mask & (1u << j))) {
-            frozen_anchor[j] = raw;
-            frozen_us[j] = 0;
-            frozen_travel[j] = 0;
+         * and the reading never changed (any change proves the encoder alive).
+         * A stalled joint looks the same. */
+        if (raw != w->anchor || (off_mask & bit)) {
+            w->anchor = raw;
+            w->since = frozen_clock;
+            w->travel = 0;
         } else {
-            frozen_us[j] += settings_fx.tick_us;
             /* travel = dt * sum |v|: the sum is compared, no product per tick; it
              * stops growing once over the bound (|v| <= v_max: no overflow) */
-            const int32_t v = core_state.v_ref_fx[j];
-            if (frozen_travel[j] <= f->travel)
-                frozen_travel[j] += v < 0 ? -v : v;
-            if (settings_fx.frozen_us && frozen_travel[j] > f->travel && frozen_us[j] > settings_fx.frozen_us) {
-                const real_t dt = fx_to_real((int32_t)settings_fx.dt);
-                safety_raise(FAULT_ENC_FROZEN, j, fx_to_real(frozen_travel[j]) * dt, fx_to_real(f->travel) * dt);
+            int32_t t = w->travel;
+            const int32_t bound = f->travel;
+            if (t <= bound) {
+                t += *v < 0 ? -*v : *v;
+                w->travel = t;
             }
+            if (t > bound && settings_fx.frozen_us && frozen_clock - w->since > settings_fx.frozen_us)
+                raise_frozen(j, t, bound);
         }
-        prev_raw[j] = raw;
-        last_raw[j] = raw;
     }
     have_prev = 1;
 }
 
-static int32_t distance(int32_t a, int32_t b)
+static inline int32_t distance(int32_t a, int32_t b)
 {
-    return a > b ? a - b : b - a;
+    const uint32_t d = (uint32_t)a - (uint32_t)b;   /* a > b ? a - b : b - a, one subtraction */
+    return (int32_t)(a > b ? d : 0u - d);
 }
 
 static void check_motion(uint32_t dt_us)
 {
-    uint8_t s = core_state.state;
-    for (uint8_t j = 0; j < CORE_JOINTS; j++) {
-        const joint_config_t *c = &joint_cfg[j];
-        if (outside_limits(j))
-            safety_raise(FAULT_LIMIT, j, core_q_meas(j),
-                         core_state.q_meas_fx[j] < joint_fx[j].q_min ? c->q_min - SAFETY_LIMIT_MARGIN
-                                                                     : c->q_max + SAFETY_LIMIT_MARGIN);
+    const uint8_t s = core_state.state;
+    const int32_t *qm = core_state.q_meas_fx, *qr = core_state.q_ref_fx;
+    const joint_fx_t *f = joint_fx;
+    for (uint8_t j = 0; j < CORE_JOINTS; j++, qm++, qr++, f++) {
+        if (outside_limits(f, *qm)) {
+            const joint_config_t *c = &joint_cfg[j];
+            raise_fx(FAULT_LIMIT, j, *qm, *qm < f->q_min ? c->q_min - SAFETY_LIMIT_MARGIN : c->q_max + SAFETY_LIMIT_MARGIN);
+        }
         /* tracking, at rest too: a cable slipping slowly under a held arm */
-        const int32_t err = distance(core_state.q_ref_fx[j], core_state.q_meas_fx[j]);
-        if (s != ARM_FAULT && err > joint_fx[j].path_tol)
-            safety_raise(FAULT_TRACKING, j, fx_to_real(err), c->path_tol);
+        if (s != ARM_FAULT) {
+            const int32_t err = distance(*qr, *qm);
+            if (err > f->path_tol)
+                raise_fx(FAULT_TRACKING, j, err, joint_cfg[j].path_tol);
+        }
     }
-    /* measured speed over a window long enough to average out quantisation
-     * (float: once a window) */
+    /* measured speed over a window long enough to average out quantisation */
     speed_us += dt_us;
     if (speed_us >= SPEED_WINDOW_US) {
-        real_t w = (real_t)speed_us * 1e-6f;
-        for (uint8_t j = 0; j < CORE_JOINTS; j++) {
-            const joint_config_t *c = &joint_cfg[j];
-            real_t v = fx_to_real(distance(core_state.q_meas_fx[j], speed_q[j])) / w;
-            real_t bound = SPEED_FACTOR * c->v_max + 2 * REAL_ABS(c->enc_scale) / w;
-            if (v > bound && !(off_mask & (1u << j)))
-                safety_raise(FAULT_OVERSPEED, j, v, bound);
-            speed_q[j] = core_state.q_meas_fx[j];
+        const real_t w = (real_t)speed_us * 1e-6f;
+        const joint_config_t *c = joint_cfg;
+        qm = core_state.q_meas_fx;
+        f = joint_fx;
+        watch_t *m = watch;
+        for (uint8_t j = 0; j < CORE_JOINTS; j++, qm++, c++, f++, m++) {
+            const int32_t d = distance(*qm, m->speed_q);
+            /* the window is at least 0.25 s, so the bound is over SPEED_FACTOR *
+             * v_max * 0.25 s = 3/8 v_max of travel; 95/256 of v_max is below that
+             * by more than the float rounding: up to there it cannot trip */
+            if (d > (f->v_max >> 8) * 95) {
+                const real_t v = fx_to_real(d) / w;
+                const real_t bound = SPEED_FACTOR * c->v_max + 2 * REAL_ABS(c->enc_scale) / w;
+                if (v > bound && !(off_mask & (1u << j)))
+                    safety_raise(FAULT_OVERSPEED, j, v, bound);
+            }
+            m->speed_q = *qm;
         }
         speed_us = 0;
     }
@@ -311,8 +360,11 @@ static void check_motion(uint32_t dt_us)
         uint8_t reached = 1;
         uint8_t worst = 0;
         int32_t worst_over = INT32_MIN;
-        for (uint8_t j = 0; j < CORE_JOINTS; j++) {
-            const int32_t over = distance(core_state.q_ref_fx[j], core_state.q_meas_fx[j]) - joint_fx[j].goal_tol;
+        qm = core_state.q_meas_fx;
+        qr = core_state.q_ref_fx;
+        f = joint_fx;
+        for (uint8_t j = 0; j < CORE_JOINTS; j++, qm++, qr++, f++) {
+            const int32_t over = distance(*qr, *qm) - f->goal_tol;
             if (over > 0)
                 reached = 0;
             if (over > worst_over) {
@@ -323,8 +375,7 @@ static void check_motion(uint32_t dt_us)
         if (reached)
             goal_pending = 0;
         else if (goal_us > settings_fx.goal_us)
-            safety_raise(FAULT_GOAL, worst, fx_to_real(worst_over + joint_fx[worst].goal_tol),
-                         joint_cfg[worst].goal_tol);
+            raise_fx(FAULT_GOAL, worst, worst_over + joint_fx[worst].goal_tol, joint_cfg[worst].goal_tol);
     }
 }
 
@@ -339,8 +390,8 @@ uint8_t safety_tick(const core_inputs_t *in, uint32_t dt_us)
     if (core_state.state == ARM_DISABLED) {
         /* no motion checks while nothing is driven; enable once the filter is full */
         for (uint8_t j = 0; j < CORE_JOINTS; j++) {
-            prev_raw[j] = last_raw[j] = in->enc_raw[j];
-            speed_q[j] = core_state.q_meas_fx[j];
+            watch[j].raw = in->enc_raw[j];
+            watch[j].speed_q = core_state.q_meas_fx[j];
         }
         have_prev = 1;
         overruns_seen = overruns_window = core_state.overruns;
@@ -354,7 +405,7 @@ uint8_t safety_tick(const core_inputs_t *in, uint32_t dt_us)
             if (causes) {
                 uint8_t j0 = 0xFF;
                 for (uint8_t j = 0; j < CORE_JOINTS; j++)
-                    if (encoder_condition(j, in->enc_raw[j]) || outside_limits(j)) {
+                    if (joint_causes(j)) {      /* watch[j].raw is in->enc_raw[j] (above) */
                         j0 = j;
                         break;
                     }
@@ -365,7 +416,7 @@ uint8_t safety_tick(const core_inputs_t *in, uint32_t dt_us)
     }
     check_encoders(in);
     for (uint8_t i = 0; i < CORE_LOADCELLS; i++)
-        if (force_over(i))
+        if (force_over(core_state.cell_raw[i], settings_fx.cell_limit))
             safety_raise(FAULT_FORCE, 0xFF, core_force(i), settings.force_limit);
     if (core_state.state == ARM_MOVING && settings_fx.host_timeout_us &&
         (uint32_t)(core_state.now_us - core_state.last_rx_us) > settings_fx.host_timeout_us)
@@ -376,11 +427,11 @@ uint8_t safety_tick(const core_inputs_t *in, uint32_t dt_us)
     uint16_t burst = (uint16_t)(core_state.overruns - overruns_seen);
     overruns_seen = core_state.overruns;
     if (burst >= OVERRUN_BURST)
-        safety_raise(FAULT_OVERRUN, 0xFF, burst, OVERRUN_BURST);
+        raise_counts(FAULT_OVERRUN, 0xFF, burst, OVERRUN_BURST);
     if (++window_ticks >= OVERRUN_WINDOW) {
         uint16_t late = (uint16_t)(core_state.overruns - overruns_window);
         if (late > OVERRUN_PER_WINDOW)
-            safety_raise(FAULT_OVERRUN, 0xFF, late, OVERRUN_PER_WINDOW);
+            raise_counts(FAULT_OVERRUN, 0xFF, late, OVERRUN_PER_WINDOW);
         overruns_window = core_state.overruns;
         window_ticks = 0;
     }
