@@ -167,23 +167,26 @@ static inline int force_over(int32_t r, int32_t limit)
 
 static uint8_t last_estop;
 
-/* Causes of joint j that are still present (its last reading, where it is). */
-static uint16_t joint_causes(uint8_t j)
-{
-    uint16_t c = encoder_condition(&joint_cfg[j], watch[j].raw);
-    if (outside_limits(&joint_fx[j], core_state.q_meas_fx[j]))
-        c |= FAULT_LIMIT;
-    return c;
-}
-
-/* Causes that are still present now. */
-static uint16_t persistent_causes(void)
+/* Causes that are still present now (each joint's last reading, where it
+ * is); *first: the first joint with one, 0xFF if none. */
+static uint16_t persistent_causes(uint8_t *first)
 {
     uint16_t c = 0;
     if (last_estop)
         c |= FAULT_ESTOP;
-    for (uint8_t j = 0; j < CORE_JOINTS; j++)
-        c |= joint_causes(j);
+    *first = 0xFF;
+    const joint_config_t *jc = joint_cfg;
+    const joint_fx_t *f = joint_fx;
+    const watch_t *w = watch;
+    const int32_t *q = core_state.q_meas_fx;
+    for (uint8_t j = 0; j < CORE_JOINTS; j++, jc++, f++, w++, q++) {
+        uint16_t k = encoder_condition(jc, w->raw);
+        if (outside_limits(f, *q))
+            k |= FAULT_LIMIT;
+        if (k && *first == 0xFF)
+            *first = j;
+        c |= k;
+    }
     for (uint8_t i = 0; i < CORE_LOADCELLS; i++)
         if (force_over(core_state.cell_raw[i], settings_fx.cell_limit))
             c |= FAULT_FORCE;
@@ -202,7 +205,8 @@ uint8_t safety_clear(void)
     if (core_state.state != ARM_FAULT)
         return ST_OK;
     core_config_derive();   /* a parameter set since the last tick counts already */
-    if (persistent_causes())
+    uint8_t first;
+    if (persistent_causes(&first))
         return ST_FAULT_ACTIVE;
     uint16_t was = core_state.faults;
     planner_abort();
@@ -254,12 +258,16 @@ static void __attribute__((noinline)) raise_fx(uint16_t fault, uint8_t j, int32_
     safety_raise(fault, j, fx_to_real(value), bound);
 }
 
-/* travel * dt and bound * dt in rad: dt * 2^-48 scales both sums (fixed.h
- * units twice; a power of two, so as exact as two fx_to_real). */
-static void __attribute__((noinline)) raise_frozen(uint8_t j, int32_t travel, int32_t bound)
+/* The reference travelled far enough with the reading standing: frozen once
+ * that lasted frozen_ms. The report: travel * dt and bound * dt in rad
+ * (dt * 2^-48 scales both sums, fixed.h units twice: a power of two, as exact
+ * as two fx_to_real). */
+static void __attribute__((noinline)) frozen_long(uint8_t j, const watch_t *w, int32_t bound)
 {
-    const real_t k = (real_t)(int32_t)settings_fx.dt * ((real_t)1 / FX_ONE / FX_ONE);
-    safety_raise(FAULT_ENC_FROZEN, j, (real_t)travel * k, (real_t)bound * k);
+    if (settings_fx.frozen_us && frozen_clock - w->since > settings_fx.frozen_us) {
+        const real_t k = (real_t)(int32_t)settings_fx.dt * ((real_t)1 / FX_ONE / FX_ONE);
+        safety_raise(FAULT_ENC_FROZEN, j, (real_t)w->travel * k, (real_t)bound * k);
+    }
 }
 
 static void check_encoders(const core_inputs_t *in)
@@ -302,8 +310,8 @@ static void check_encoders(const core_inputs_t *in)
                 t += *v < 0 ? -*v : *v;
                 w->travel = t;
             }
-            if (t > bound && settings_fx.frozen_us && frozen_clock - w->since > settings_fx.frozen_us)
-                raise_frozen(j, t, bound);
+            if (t > bound)
+                frozen_long(j, w, bound);
         }
     }
     have_prev = 1;
@@ -313,6 +321,12 @@ static inline int32_t distance(int32_t a, int32_t b)
 {
     const uint32_t d = (uint32_t)a - (uint32_t)b;   /* a > b ? a - b : b - a, one subtraction */
     return (int32_t)(a > b ? d : 0u - d);
+}
+
+/* The same out of line, for the paths that run once a window or after a move. */
+static int32_t __attribute__((noinline)) distance_slow(int32_t a, int32_t b)
+{
+    return distance(a, b);
 }
 
 static void check_motion(uint32_t dt_us)
@@ -341,7 +355,7 @@ static void check_motion(uint32_t dt_us)
         f = joint_fx;
         watch_t *m = watch;
         for (uint8_t j = 0; j < CORE_JOINTS; j++, qm++, c++, f++, m++) {
-            const int32_t d = distance(*qm, m->speed_q);
+            const int32_t d = distance_slow(*qm, m->speed_q);
             /* the window is at least 0.25 s, so the bound is over SPEED_FACTOR *
              * v_max * 0.25 s = 3/8 v_max of travel; 95/256 of v_max is below that
              * by more than the float rounding: up to there it cannot trip */
@@ -364,7 +378,7 @@ static void check_motion(uint32_t dt_us)
         qr = core_state.q_ref_fx;
         f = joint_fx;
         for (uint8_t j = 0; j < CORE_JOINTS; j++, qm++, qr++, f++) {
-            const int32_t over = distance(*qr, *qm) - f->goal_tol;
+            const int32_t over = distance_slow(*qr, *qm) - f->goal_tol;
             if (over > 0)
                 reached = 0;
             if (over > worst_over) {
@@ -398,26 +412,22 @@ uint8_t safety_tick(const core_inputs_t *in, uint32_t dt_us)
         if (hello_pending && filled >= CORE_FILTER_WINDOW) {
             hello_pending = 0;
             comms_send_event(EV_BOOT, core_state.reset_cause);
-            uint16_t causes = persistent_causes();
+            uint8_t j0;                 /* the first joint with a cause (watch[j].raw is in->enc_raw[j]) */
+            uint16_t causes = persistent_causes(&j0);
             rebase_measured();
             touched = 1;
             set_state(ARM_IDLE);
-            if (causes) {
-                uint8_t j0 = 0xFF;
-                for (uint8_t j = 0; j < CORE_JOINTS; j++)
-                    if (joint_causes(j)) {      /* watch[j].raw is in->enc_raw[j] (above) */
-                        j0 = j;
-                        break;
-                    }
+            if (causes)
                 safety_raise(causes, j0, j0 < CORE_JOINTS ? core_q_meas(j0) : 0, 0);
-            }
         }
         return touched;
     }
     check_encoders(in);
     for (uint8_t i = 0; i < CORE_LOADCELLS; i++)
-        if (force_over(core_state.cell_raw[i], settings_fx.cell_limit))
+        if (force_over(core_state.cell_raw[i], settings_fx.cell_limit)) {
             safety_raise(FAULT_FORCE, 0xFF, core_force(i), settings.force_limit);
+            break;                       /* latched: another cell's raise would change nothing */
+        }
     if (core_state.state == ARM_MOVING && settings_fx.host_timeout_us &&
         (uint32_t)(core_state.now_us - core_state.last_rx_us) > settings_fx.host_timeout_us)
         safety_raise(FAULT_HOST_SILENT, 0xFF, (real_t)(core_state.now_us - core_state.last_rx_us) * 1e-3f,
