@@ -405,3 +405,53 @@ def test_measured_angle_is_offset_plus_scale_times_the_mean(m, scale):
     want = c.enc_offset + scale * np.mean(raws)
     # fixed point: 2^-24 rad, and the scale's 32-bit mantissa
     assert abs(lib.core_q_meas(j) - want) <= 2 ** -23 + abs(want) * 1e-9
+
+
+@pytest.mark.parametrize("frozen_ms", [123, 125])
+def test_frozen_fault_on_the_first_tick_past_frozen_ms(m, frozen_ms):
+    """ENC_FROZEN comes on the first tick whose standing time is over frozen_ms
+    (strictly: 125 ms at 5 ms a tick is not over it, 130 ms is), once the
+    reference has travelled its bound: the tick of the fault is exact."""
+    a = Arm(m)
+    j = 0
+    assert a.lib.params_set(a.lib.PARAM_FROZEN_MS, 0xFF, frozen_ms, 1) == 0
+    assert a.lib.params_set(a.lib.PARAM_PATH_TOL, j, 1.0, 1) == 0    # no tracking fault first
+    assert a.lib.params_set(a.lib.PARAM_V_MAX, j, 0.5, 1) == 0       # travel over its bound soon
+    a.enable()
+    target = a.q.copy()
+    target[j] += 0.5                              # joint 0 alone, at its (new) top speed
+    assert a.move(target, 0.0) == ST_OK
+    a.tick(int(0.5e6 / a.period))                 # under way
+    a.raw_override[j] = a.raw(j, a.q[j]) + 1      # a new reading (the watch restarts), then it sticks
+    ticks = 0
+    while not a.s.faults and ticks < 400:
+        a.tick(1)
+        ticks += 1
+    assert a.s.faults == F["ENC_FROZEN"] and a.s.fault_joint == j
+    # restarted in the first of these ticks: standing time (ticks - 1) * period
+    assert ticks - 1 == frozen_ms * 1000 // a.period + 1
+    travel = a.lib.joint_fx[j].travel * a.lib.settings_fx.dt / 2.0 ** 48      # rad
+    assert a.s.fault_value > travel and a.s.fault_bound == pytest.approx(travel, rel=1e-6)
+
+
+@pytest.mark.parametrize("factor, over", [(1.05, True), (0.95, False)])
+def test_overspeed_bound_is_kept_to_the_percent(m, factor, over):
+    """Measured speed over a 0.25 s window against 1.5 v_max plus two counts of
+    quantisation per window: 5 % above it trips, 5 % below does not (a cheaper
+    pre-test must not skip a joint that is over)."""
+    a = Arm(m)
+    j = 0
+    assert a.lib.params_set(a.lib.PARAM_V_MAX, j, 0.5, 1) == 0
+    assert a.lib.params_set(a.lib.PARAM_PATH_TOL, j, 1.0, 1) == 0
+    a.q[j] = a.qmin[j] + 0.05
+    a.lib.planner_rebase(a.ffi.new("real_t[]", list(a.q)))
+    a.enable()
+    a.follow = False
+    c = a.cfg[j]
+    speed = factor * (1.5 * 0.5 + 2 * abs(c.enc_scale) / 0.25)
+    for _ in range(int(0.6e6 / a.period)):        # two whole windows and more
+        a.q[j] += speed * a.period * 1e-6
+        a.tick(1)
+    assert bool(a.s.faults & F["OVERSPEED"]) == over, (a.s.faults, a.s.fault_value, a.s.fault_bound)
+    if over:
+        assert a.s.fault_joint == j and a.s.fault_value > a.s.fault_bound
