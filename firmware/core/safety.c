@@ -349,7 +349,6 @@ static void check_motion(uint32_t dt_us)
     /* measured speed over a window long enough to average out quantisation */
     speed_us += dt_us;
     if (speed_us >= SPEED_WINDOW_US) {
-        const real_t w = (real_t)speed_us * 1e-6f;
         const joint_config_t *c = joint_cfg;
         qm = core_state.q_meas_fx;
         f = joint_fx;
@@ -360,6 +359,7 @@ static void check_motion(uint32_t dt_us)
              * v_max * 0.25 s = 3/8 v_max of travel; 95/256 of v_max is below that
              * by more than the float rounding: up to there it cannot trip */
             if (d > (f->v_max >> 8) * 95) {
+                const real_t w = (real_t)speed_us * 1e-6f;
                 const real_t v = fx_to_real(d) / w;
                 const real_t bound = SPEED_FACTOR * c->v_max + 2 * REAL_ABS(c->enc_scale) / w;
                 if (v > bound && !(off_mask & (1u << j)))
