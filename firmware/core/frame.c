@@ -1,7 +1,7 @@
 #include <string.h>
 #include "frame.h"
-#include "cobs.h"
 #include "crc16.h"
+#include "crc16_byte.h"
 
 void frame_decoder_init(frame_decoder_t *d)
 {
@@ -95,21 +95,37 @@ uint16_t frame_crc(const frame_decoder_t *d)
     return d->len >= PROTO_CRC_LEN ? (uint16_t)(d->buf[n] | ((uint16_t)d->buf[n + 1] << 8)) : 0;
 }
 
+/* One pass for the CRC and the COBS codes. In place and below 254 bytes
+ * (frame.h), COBS moves no data byte: out[0] and each zero become the
+ * distance to the next zero, or to the delimiter after the last block. */
 uint16_t frame_seal(uint8_t *out, uint8_t version, uint8_t type, uint16_t seq, uint16_t payload_len)
 {
-    uint8_t *raw = out + 1;
-    uint16_t n = (uint16_t)(PROTO_HEADER_LEN + payload_len);
-    raw[0] = version;
-    raw[1] = type;
-    raw[2] = (uint8_t)seq;
-    raw[3] = (uint8_t)(seq >> 8);
-    uint16_t crc = crc16(CRC16_INIT, raw, n);
-    raw[n] = (uint8_t)crc;
-    raw[n + 1] = (uint8_t)(crc >> 8);
-    n += PROTO_CRC_LEN;
-    size_t w = cobs_encode(raw, n, out, (size_t)n + 1); /* in place: n < 254 */
-    out[w] = 0;
-    return (uint16_t)(w + 1);
+    uint8_t *p = out + 1, *code = out;
+    uint8_t hi = (uint8_t)(CRC16_INIT >> 8), lo = (uint8_t)CRC16_INIT;
+    p[0] = version;
+    p[1] = type;
+    p[2] = (uint8_t)seq;
+    p[3] = (uint8_t)(seq >> 8);
+    uint8_t *const crc_at = p + PROTO_HEADER_LEN + payload_len, *const end = crc_at + PROTO_CRC_LEN;
+    do {
+        const uint8_t b = *p;
+        crc16_byte(&hi, &lo, b);
+        if (b == 0) {
+            *code = (uint8_t)(p - code);
+            code = p;
+        }
+    } while (++p != crc_at);
+    p[0] = lo;
+    p[1] = hi;
+    do {
+        if (*p == 0) {
+            *code = (uint8_t)(p - code);
+            code = p;
+        }
+    } while (++p != end);
+    *code = (uint8_t)(p - code);
+    *p = 0;
+    return (uint16_t)(p + 1 - out);
 }
 
 uint16_t frame_encode(uint8_t *out, uint16_t max, uint8_t version, uint8_t type, uint16_t seq,
