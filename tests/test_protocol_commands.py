@@ -360,6 +360,21 @@ def test_telemetry_carries_core_state(ready, m):
         assert t["force"][i] == P.round_half_away(ready.lib.core_force(i) * 10) / 10
 
 
+def test_telemetry_force_saturates_with_its_sign(ready):
+    """A force beyond the i16 code goes out as +-3276.7 N with its sign, also where
+    the fixed-point product itself saturates (|raw * k2| >= 2^55, which a 24-bit cell
+    never reaches)."""
+    ready.lib.settings.cell_scale = 1.0
+    ready.lib.core_config_changed()
+    ready.inp.cells_fresh = 0b111
+    for i, raw in enumerate((-2**30, 2**30, -2**23)):
+        ready.inp.cell_raw[i] = raw
+    ready.inbox.clear()
+    ready.tick(4)
+    t = [x for x in ready.inbox if x.name == "TELEMETRY"][-1].fields
+    assert t["force"] == [-3276.7, 3276.7, -3276.7]
+
+
 def test_telemetry_dropped_when_the_line_is_full_skips_seq(ready):
     ready.lib.core_tx(ready.txbuf, 512)
     ready.dec = P.StreamDecoder()

@@ -85,20 +85,39 @@ static void send_info(uint16_t seq)
     }
 }
 
-/* round(x * k2 / 2^25) half away from zero, saturated to +-32767: the wire
- * code of a fixed-point value, k2 being twice the code's scale (fixed.h) */
+/* Wire codes: round(x * k2 / 2^25) half away from zero, saturated to
+ * +-32767, for a fixed-point x and k2 twice the code's scale (fixed.h). From
+ * t = |x * k2| / 2^24 towards zero as the products of fixed.h give it (so
+ * with their rounding), in 16 bits once t is below saturation. */
+static inline int16_t code_of(uint32_t t, uint8_t neg)
+{
+    const uint16_t c = t >= 0xFFFFu ? 32767u : (uint16_t)((uint16_t)t + 1u) >> 1;
+    return (int16_t)(neg ? -c : c);
+}
+
+/* 0 <= k2 < 65536 (the angles' 20000): a 32x16-bit product. A function of
+ * its own: code_wide's call would make it save registers. */
+static int16_t code_narrow(int32_t x, uint16_t k2)
+{
+    const uint32_t a = x < 0 ? 0u - (uint32_t)x : (uint32_t)x;
+    return code_of(fx_mul_u16(a, k2) >> (FX_BITS - 16), x < 0);
+}
+
+/* Any other k2: fx_mul. Its saturated results (INT32_MAX, INT32_MIN) keep
+ * their sign here: t is far above code_of's saturation. */
+static int16_t code_wide(int32_t x, int32_t k2)
+{
+    const int32_t t = fx_mul(x, k2);
+    return code_of(t < 0 ? 0u - (uint32_t)t : (uint32_t)t, t < 0);
+}
+
 static int16_t wire_code(int32_t x, int32_t k2)
 {
-    int32_t twice;   /* towards zero */
-    if (k2 >= 0 && k2 < 65536) {   /* the angles' 20000: a 32x16-bit product */
-        const uint32_t m = fx_mul_u16(x < 0 ? 0u - (uint32_t)x : (uint32_t)x, (uint16_t)k2) >> (FX_BITS - 16);
-        twice = x < 0 ? -(int32_t)m : (int32_t)m;
-    } else {
-        twice = fx_mul(x, k2);
-    }
-    const int32_t r = twice >= 0 ? (twice + 1) >> 1 : -((1 - twice) >> 1);   /* no division: avr-gcc calls one */
-    return (int16_t)(r > 32767 ? 32767 : r < -32767 ? -32767 : r);
+    return k2 >= 0 && k2 < 65536 ? code_narrow(x, (uint16_t)k2) : code_wide(x, k2);
 }
+
+typedef char commands_check_angle_k2[2L * PROTO_SCALE_TELEMETRY_Q_MEAS < 65536 &&
+                                     2L * PROTO_SCALE_TELEMETRY_Q_REF < 65536 ? 1 : -1];
 
 void commands_build_telemetry(proto_telemetry_codes_t *m)
 {
@@ -108,8 +127,8 @@ void commands_build_telemetry(proto_telemetry_codes_t *m)
     m->queue_depth = planner_depth();
     m->overruns = core_state.overruns;
     for (uint8_t j = 0; j < CORE_JOINTS; j++) {
-        m->q_meas[j] = wire_code(core_state.q_meas_fx[j], 2L * PROTO_SCALE_TELEMETRY_Q_MEAS);
-        m->q_ref[j] = wire_code(core_state.q_ref_fx[j], 2L * PROTO_SCALE_TELEMETRY_Q_REF);
+        m->q_meas[j] = code_narrow(core_state.q_meas_fx[j], (uint16_t)(2L * PROTO_SCALE_TELEMETRY_Q_MEAS));
+        m->q_ref[j] = code_narrow(core_state.q_ref_fx[j], (uint16_t)(2L * PROTO_SCALE_TELEMETRY_Q_REF));
         m->u[j] = core_state.u[j];   /* scale 1: the code itself */
     }
     for (uint8_t i = 0; i < CORE_LOADCELLS; i++)
