@@ -31,13 +31,16 @@ uint32_t fx_mulhi_u(uint32_t a, uint32_t b)
 
 int32_t fx_mul(int32_t a, int32_t b)
 {
-    const uint32_t ua = a < 0 ? 0u - (uint32_t)a : (uint32_t)a, ub = b < 0 ? 0u - (uint32_t)b : (uint32_t)b;
+    /* the sign as a byte first: keeping a and b to the end cost avr-gcc a
+     * stack frame and ten more registers saved */
+    const uint8_t neg = (uint8_t)(((uint32_t)a ^ (uint32_t)b) >> 24) >= 0x80;
     uint16_t mid;
-    const uint32_t hi = fx_product_high(ua, ub, &mid);
+    const uint32_t hi = fx_product_high(a < 0 ? 0u - (uint32_t)a : (uint32_t)a,
+                                        b < 0 ? 0u - (uint32_t)b : (uint32_t)b, &mid);
     if (hi >= (1UL << 23))              /* |a * b| / 2^24 >= 2^31 (a compare: avr-gcc shifts bit by bit) */
-        return (a ^ b) < 0 ? INT32_MIN : INT32_MAX;
+        return neg ? INT32_MIN : INT32_MAX;
     const int32_t r = (int32_t)(hi << 8 | mid >> 8);
-    return (a ^ b) < 0 ? -r : r;
+    return neg ? -r : r;
 }
 
 int32_t fx_mulhi(int32_t p, uint32_t t)
