@@ -1,5 +1,6 @@
-/* The CRC-16/IBM-3740 step of crc16.h, inline for the loops that need it
- * fast (frame_seal). Not part of the public API. */
+/* The CRC-16/IBM-3740 step of crc16.h, inline for its loops (crc16.c, and
+ * frame_seal's off the AVR, which has its own in assembly). Not part of the
+ * public API. */
 #ifndef CRC16_BYTE_H
 #define CRC16_BYTE_H
 

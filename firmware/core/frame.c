@@ -101,29 +101,73 @@ uint16_t frame_crc(const frame_decoder_t *d)
 uint16_t frame_seal(uint8_t *out, uint8_t version, uint8_t type, uint16_t seq, uint16_t payload_len)
 {
     uint8_t *p = out + 1, *code = out;
-    uint8_t hi = (uint8_t)(CRC16_INIT >> 8), lo = (uint8_t)CRC16_INIT;
+    uint8_t n = (uint8_t)(PROTO_HEADER_LEN + payload_len), d = 0;   /* d: from code to the byte at hand */
+    uint16_t crc = CRC16_INIT;
     p[0] = version;
     p[1] = type;
     p[2] = (uint8_t)seq;
     p[3] = (uint8_t)(seq >> 8);
-    uint8_t *const crc_at = p + PROTO_HEADER_LEN + payload_len, *const end = crc_at + PROTO_CRC_LEN;
+#ifdef __AVR__
+    /* The loop of the #else below, 25 cycles a byte where avr-gcc's takes 33.
+     * The CRC step is crc16_byte's with x << 4 and x >> 3 from one swap of x
+     * (x >> 3 is x >> 4 shifted left with bit 3 of x carried in). */
+    uint8_t b, x, t;
+    __asm__ volatile(
+        "1: ld   %[b], %a[p]+\n\t"
+        "eor  %B[crc], %[b]\n\t"      /* t = hi ^ byte */
+        "mov  %[x], %B[crc]\n\t"
+        "swap %[x]\n\t"
+        "andi %[x], 0x0F\n\t"
+        "eor  %[x], %B[crc]\n\t"      /* x = t ^ t >> 4 */
+        "mov  %[t], %[x]\n\t"
+        "swap %[t]\n\t"
+        "mov  %B[crc], %[t]\n\t"
+        "andi %B[crc], 0x0F\n\t"      /* x >> 4 */
+        "andi %[t], 0xF0\n\t"         /* x << 4 */
+        "eor  %A[crc], %[t]\n\t"
+        "lsl  %[t]\n\t"               /* x << 5, bit 3 of x into carry */
+        "rol  %B[crc]\n\t"            /* x >> 3 */
+        "eor  %B[crc], %A[crc]\n\t"   /* hi = lo ^ x << 4 ^ x >> 3 */
+        "eor  %[t], %[x]\n\t"
+        "mov  %A[crc], %[t]\n\t"      /* lo = x ^ x << 5 */
+        "inc  %[d]\n\t"
+        "tst  %[b]\n\t"
+        "brne 2f\n\t"
+        "st   %a[code], %[d]\n\t"     /* a zero: its block's code, and the next block starts */
+        "add  %A[code], %[d]\n\t"
+        "adc  %B[code], __zero_reg__\n\t"
+        "clr  %[d]\n\t"
+        "2: dec  %[n]\n\t"
+        "brne 1b"
+        : [crc] "+d"(crc), [p] "+z"(p), [code] "+x"(code), [d] "+r"(d), [n] "+r"(n),
+          [b] "=&r"(b), [x] "=&d"(x), [t] "=&d"(t)
+        :
+        : "memory");
+#else
+    uint8_t hi = (uint8_t)(crc >> 8), lo = (uint8_t)crc;
     do {
-        const uint8_t b = *p;
+        const uint8_t b = *p++;
         crc16_byte(&hi, &lo, b);
+        d++;
         if (b == 0) {
-            *code = (uint8_t)(p - code);
-            code = p;
+            *code = d;
+            code += d;
+            d = 0;
         }
-    } while (++p != crc_at);
-    p[0] = lo;
-    p[1] = hi;
-    do {
-        if (*p == 0) {
-            *code = (uint8_t)(p - code);
-            code = p;
+    } while (--n);
+    crc = (uint16_t)((uint16_t)hi << 8 | lo);
+#endif
+    p[0] = (uint8_t)crc;
+    p[1] = (uint8_t)(crc >> 8);
+    for (n = PROTO_CRC_LEN; n; n--) {
+        d++;
+        if (*p++ == 0) {
+            *code = d;
+            code += d;
+            d = 0;
         }
-    } while (++p != end);
-    *code = (uint8_t)(p - code);
+    }
+    *code = (uint8_t)(d + 1);
     *p = 0;
     return (uint16_t)(p + 1 - out);
 }
