@@ -5,6 +5,7 @@
 #include <string.h>
 #include "commands.h"
 #include "fixed.h"
+#include "fixed_product.h"
 #include "joint_fx.h"
 #include "comms.h"
 #include "core_state.h"
@@ -95,12 +96,13 @@ static inline int16_t code_of(uint32_t t, uint8_t neg)
     return (int16_t)(neg ? -c : c);
 }
 
-/* 0 <= k2 < 65536 (the angles' 20000): a 32x16-bit product. A function of
- * its own: code_wide's call would make it save registers. */
+/* 0 <= k2 < 65536 (the angles' 20000): fx_mul_u16's 32x16-bit product,
+ * inline. A function of its own: code_wide's call would make it save
+ * registers. */
 static int16_t code_narrow(int32_t x, uint16_t k2)
 {
-    const uint32_t a = x < 0 ? 0u - (uint32_t)x : (uint32_t)x;
-    return code_of(fx_mul_u16(a, k2) >> (FX_BITS - 16), x < 0);
+    const uint8_t neg = (uint8_t)((uint32_t)x >> 24) >= 0x80;   /* a byte: x itself need not be kept */
+    return code_of(fx_product_16(neg ? 0u - (uint32_t)x : (uint32_t)x, k2) >> (FX_BITS - 16), neg);
 }
 
 /* Any other k2: fx_mul. Its saturated results (INT32_MAX, INT32_MIN) keep
