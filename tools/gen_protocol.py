@@ -288,6 +288,15 @@ def gen_h(t: dict) -> str:
             L.append(f"}} proto_{s}_codes_t;")
             L += [f"#define PROTO_SCALE_{m['name']}_{f['name'].upper()} {f['scale']}" for f in m["fields"] if "scale" in f]
             L.append(f"uint16_t proto_pack_{s}_codes(const proto_{s}_codes_t *m, uint8_t *out);")
+            L.append("/* Where each field starts in the payload, bytes (arrays element after element),")
+            L.append(" * for a board that writes its codes straight into the frame. */")
+            L.append(f"enum proto_at_{s} {{")
+            for f in m["fields"]:
+                fx, pj = (payload_len(t, {"fields": m["fields"][:m["fields"].index(f)]}, j) for j in (0, 1))
+                at = f"{fx} + {pj - fx} * CORE_JOINTS" if pj != fx else f"{fx}"
+                L.append(f"    PROTO_AT_{m['name']}_{f['name'].upper()} = {at},")
+            L[-1] = L[-1].rstrip(",")
+            L.append("};")
         L.append("")
     L.append("#endif")
     return "\n".join(L) + "\n"

@@ -120,21 +120,37 @@ static int16_t wire_code(int32_t x, int32_t k2)
 
 typedef char commands_check_angle_k2[2L * PROTO_SCALE_TELEMETRY_Q_MEAS < 65536 &&
                                      2L * PROTO_SCALE_TELEMETRY_Q_REF < 65536 ? 1 : -1];
+/* force is the last field: a new one would need its line below */
+typedef char commands_check_telemetry[PROTO_AT_TELEMETRY_FORCE + 2 * CORE_LOADCELLS ==
+                                      PROTO_FIX_TELEMETRY + PROTO_PJ_TELEMETRY * CORE_JOINTS ? 1 : -1];
 
-void commands_build_telemetry(proto_telemetry_codes_t *m)
+static void put16(uint8_t *p, uint16_t v)
 {
-    m->t_us = core_state.now_us;
-    m->state = core_state.state;
-    m->faults = core_state.faults;
-    m->queue_depth = planner_depth();
-    m->overruns = core_state.overruns;
+    p[0] = (uint8_t)v;
+    p[1] = (uint8_t)(v >> 8);
+}
+
+/* Straight into the frame: a struct of the codes, packed after, took ~550 B
+ * of flash and, inlined in the tick, pushed the tick's whole stack frame
+ * past the offsets of the short loads (~300 cycles a tick). */
+void commands_pack_telemetry(uint8_t *p)
+{
+    put16(p + PROTO_AT_TELEMETRY_T_US, (uint16_t)core_state.now_us);
+    put16(p + PROTO_AT_TELEMETRY_T_US + 2, (uint16_t)(core_state.now_us >> 16));
+    p[PROTO_AT_TELEMETRY_STATE] = core_state.state;
+    put16(p + PROTO_AT_TELEMETRY_FAULTS, core_state.faults);
+    p[PROTO_AT_TELEMETRY_QUEUE_DEPTH] = planner_depth();
+    put16(p + PROTO_AT_TELEMETRY_OVERRUNS, core_state.overruns);
     for (uint8_t j = 0; j < CORE_JOINTS; j++) {
-        m->q_meas[j] = code_narrow(core_state.q_meas_fx[j], (uint16_t)(2L * PROTO_SCALE_TELEMETRY_Q_MEAS));
-        m->q_ref[j] = code_narrow(core_state.q_ref_fx[j], (uint16_t)(2L * PROTO_SCALE_TELEMETRY_Q_REF));
-        m->u[j] = core_state.u[j];   /* scale 1: the code itself */
+        put16(p + PROTO_AT_TELEMETRY_Q_MEAS + 2 * j,
+              (uint16_t)code_narrow(core_state.q_meas_fx[j], (uint16_t)(2L * PROTO_SCALE_TELEMETRY_Q_MEAS)));
+        put16(p + PROTO_AT_TELEMETRY_Q_REF + 2 * j,
+              (uint16_t)code_narrow(core_state.q_ref_fx[j], (uint16_t)(2L * PROTO_SCALE_TELEMETRY_Q_REF)));
+        put16(p + PROTO_AT_TELEMETRY_U + 2 * j, (uint16_t)core_state.u[j]);   /* scale 1: the code itself */
     }
     for (uint8_t i = 0; i < CORE_LOADCELLS; i++)
-        m->force[i] = wire_code(core_state.cell_raw[i], settings_fx.force_code_k2);
+        put16(p + PROTO_AT_TELEMETRY_FORCE + 2 * i,
+              (uint16_t)wire_code(core_state.cell_raw[i], settings_fx.force_code_k2));
 }
 
 void comms_send_event(uint8_t kind, uint16_t detail)

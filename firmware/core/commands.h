@@ -28,8 +28,9 @@ void commands_init(void);
 void commands_dispatch(uint8_t version, uint8_t type, uint16_t seq, const uint8_t *payload,
                        uint16_t len, uint16_t crc, uint32_t now_us);
 
-/* Fill a telemetry message from core_state: wire codes from its integers. */
-void commands_build_telemetry(proto_telemetry_codes_t *m);
+/* Write TELEMETRY's payload from core_state at p (PROTO_FIX_TELEMETRY +
+ * PROTO_PJ_TELEMETRY * CORE_JOINTS bytes): wire codes from its integers. */
+void commands_pack_telemetry(uint8_t *p);
 /* Fill INFO from the configuration in force. */
 void commands_build_info(proto_info_t *m, uint16_t req_seq);
 

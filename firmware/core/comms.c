@@ -81,12 +81,10 @@ void comms_frame_commit(uint8_t type, uint16_t payload_len)
 
 void comms_send_telemetry(void)
 {
-    proto_telemetry_codes_t m;
-    commands_build_telemetry(&m);
     uint16_t n = PROTO_FIX_TELEMETRY + PROTO_PJ_TELEMETRY * CORE_JOINTS;
     uint8_t *p = comms_frame_begin(n, TELEMETRY_KEEP_FREE);
     if (p) {
-        proto_pack_telemetry_codes(&m, p);
+        commands_pack_telemetry(p);
         comms_frame_commit(MSG_TELEMETRY, n);
     }
 }

@@ -250,6 +250,19 @@ typedef struct {
 #define PROTO_SCALE_TELEMETRY_U 1
 #define PROTO_SCALE_TELEMETRY_FORCE 10
 uint16_t proto_pack_telemetry_codes(const proto_telemetry_codes_t *m, uint8_t *out);
+/* Where each field starts in the payload, bytes (arrays element after element),
+ * for a board that writes its codes straight into the frame. */
+enum proto_at_telemetry {
+    PROTO_AT_TELEMETRY_T_US = 0,
+    PROTO_AT_TELEMETRY_STATE = 4,
+    PROTO_AT_TELEMETRY_FAULTS = 5,
+    PROTO_AT_TELEMETRY_QUEUE_DEPTH = 7,
+    PROTO_AT_TELEMETRY_OVERRUNS = 8,
+    PROTO_AT_TELEMETRY_Q_MEAS = 10,
+    PROTO_AT_TELEMETRY_Q_REF = 10 + 2 * CORE_JOINTS,
+    PROTO_AT_TELEMETRY_U = 10 + 4 * CORE_JOINTS,
+    PROTO_AT_TELEMETRY_FORCE = 10 + 6 * CORE_JOINTS
+};
 
 /* EVENT (0x86, board). */
 typedef struct {
