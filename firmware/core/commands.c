@@ -96,26 +96,36 @@ static inline int16_t code_of(uint32_t t, uint8_t neg)
     return (int16_t)(neg ? -c : c);
 }
 
-/* 0 <= k2 < 65536 (the angles' 20000): fx_mul_u16's 32x16-bit product,
- * inline. A function of its own: code_wide's call would make it save
- * registers. */
-static int16_t code_narrow(int32_t x, uint16_t k2)
+static void put16(uint8_t *p, uint16_t v)
 {
-    const uint8_t neg = (uint8_t)((uint32_t)x >> 24) >= 0x80;   /* a byte: x itself need not be kept */
-    return code_of(fx_product_16(neg ? 0u - (uint32_t)x : (uint32_t)x, k2) >> (FX_BITS - 16), neg);
+    p[0] = (uint8_t)v;
+    p[1] = (uint8_t)(v >> 8);
 }
 
-/* Any other k2: fx_mul. Its saturated results (INT32_MAX, INT32_MIN) keep
- * their sign here: t is far above code_of's saturation. */
-static int16_t code_wide(int32_t x, int32_t k2)
+/* The codes of n values x[] to p, for 0 <= k2 < 65536 (the angles' 20000):
+ * fx_mul_u16's 32x16-bit product, inline. A loop of its own, apart from
+ * codes' fx_mul call, so that it keeps its registers and saves none. */
+static void codes_narrow(uint8_t *p, const int32_t *x, uint8_t n, uint16_t k2)
 {
-    const int32_t t = fx_mul(x, k2);
-    return code_of(t < 0 ? 0u - (uint32_t)t : (uint32_t)t, t < 0);
+    for (; n; n--, p += 2) {
+        const uint32_t v = (uint32_t)*x++;
+        const uint8_t neg = (uint8_t)(v >> 24) >= 0x80;   /* a byte: v itself need not be kept */
+        put16(p, (uint16_t)code_of(fx_product_16(neg ? 0u - v : v, k2) >> (FX_BITS - 16), neg));
+    }
 }
 
-static int16_t wire_code(int32_t x, int32_t k2)
+/* Any k2. fx_mul's saturated results (INT32_MAX, INT32_MIN) keep their sign
+ * here: t is far above code_of's saturation. */
+static void codes(uint8_t *p, const int32_t *x, uint8_t n, int32_t k2)
 {
-    return k2 >= 0 && k2 < 65536 ? code_narrow(x, (uint16_t)k2) : code_wide(x, k2);
+    if (k2 >= 0 && k2 < 65536) {
+        codes_narrow(p, x, n, (uint16_t)k2);
+        return;
+    }
+    for (; n; n--, p += 2) {
+        const int32_t t = fx_mul(*x++, k2);
+        put16(p, (uint16_t)code_of(t < 0 ? 0u - (uint32_t)t : (uint32_t)t, t < 0));
+    }
 }
 
 typedef char commands_check_angle_k2[2L * PROTO_SCALE_TELEMETRY_Q_MEAS < 65536 &&
@@ -123,12 +133,6 @@ typedef char commands_check_angle_k2[2L * PROTO_SCALE_TELEMETRY_Q_MEAS < 65536 &
 /* force is the last field: a new one would need its line below */
 typedef char commands_check_telemetry[PROTO_AT_TELEMETRY_FORCE + 2 * CORE_LOADCELLS ==
                                       PROTO_FIX_TELEMETRY + PROTO_PJ_TELEMETRY * CORE_JOINTS ? 1 : -1];
-
-static void put16(uint8_t *p, uint16_t v)
-{
-    p[0] = (uint8_t)v;
-    p[1] = (uint8_t)(v >> 8);
-}
 
 /* Straight into the frame: a struct of the codes, packed after, took ~550 B
  * of flash and, inlined in the tick, pushed the tick's whole stack frame
@@ -141,16 +145,13 @@ void commands_pack_telemetry(uint8_t *p)
     put16(p + PROTO_AT_TELEMETRY_FAULTS, core_state.faults);
     p[PROTO_AT_TELEMETRY_QUEUE_DEPTH] = planner_depth();
     put16(p + PROTO_AT_TELEMETRY_OVERRUNS, core_state.overruns);
-    for (uint8_t j = 0; j < CORE_JOINTS; j++) {
-        put16(p + PROTO_AT_TELEMETRY_Q_MEAS + 2 * j,
-              (uint16_t)code_narrow(core_state.q_meas_fx[j], (uint16_t)(2L * PROTO_SCALE_TELEMETRY_Q_MEAS)));
-        put16(p + PROTO_AT_TELEMETRY_Q_REF + 2 * j,
-              (uint16_t)code_narrow(core_state.q_ref_fx[j], (uint16_t)(2L * PROTO_SCALE_TELEMETRY_Q_REF)));
+    codes_narrow(p + PROTO_AT_TELEMETRY_Q_MEAS, core_state.q_meas_fx, CORE_JOINTS,
+                 (uint16_t)(2L * PROTO_SCALE_TELEMETRY_Q_MEAS));
+    codes_narrow(p + PROTO_AT_TELEMETRY_Q_REF, core_state.q_ref_fx, CORE_JOINTS,
+                 (uint16_t)(2L * PROTO_SCALE_TELEMETRY_Q_REF));
+    for (uint8_t j = 0; j < CORE_JOINTS; j++)
         put16(p + PROTO_AT_TELEMETRY_U + 2 * j, (uint16_t)core_state.u[j]);   /* scale 1: the code itself */
-    }
-    for (uint8_t i = 0; i < CORE_LOADCELLS; i++)
-        put16(p + PROTO_AT_TELEMETRY_FORCE + 2 * i,
-              (uint16_t)wire_code(core_state.cell_raw[i], settings_fx.force_code_k2));
+    codes(p + PROTO_AT_TELEMETRY_FORCE, core_state.cell_raw, CORE_LOADCELLS, settings_fx.force_code_k2);
 }
 
 void comms_send_event(uint8_t kind, uint16_t detail)
