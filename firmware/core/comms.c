@@ -56,13 +56,15 @@ size_t comms_tx(uint8_t *buf, size_t max)
 
 uint8_t *comms_frame_begin(uint16_t payload_len, uint16_t keep_free)
 {
-    uint32_t need = (uint32_t)FRAME_WIRE_LEN(payload_len) + keep_free;
-    if (payload_len > PROTO_MAX_PAYLOAD || (uint32_t)(tx_tail - tx_head) + need > COMMS_TX_SIZE) {
+    /* in 16 bits without overflow: wire <= FRAME_MAX_WIRE, and wire +
+     * keep_free <= COMMS_TX_SIZE once the first test passed */
+    const uint16_t wire = FRAME_WIRE_LEN(payload_len), room = (uint16_t)(COMMS_TX_SIZE - (tx_tail - tx_head));
+    if (payload_len > PROTO_MAX_PAYLOAD || wire > room || keep_free > room - wire) {
         tx_dropped++;
         tx_seq++;             /* the host sees the gap and counts the frame as lost */
         return 0;
     }
-    if ((uint32_t)tx_tail + need > COMMS_TX_SIZE) {
+    if (wire + keep_free > COMMS_TX_SIZE - tx_tail) {
         /* compact: the bytes not yet taken move to the front */
         memmove(tx, tx + tx_head, (size_t)(tx_tail - tx_head));
         tx_tail = (uint16_t)(tx_tail - tx_head);
