@@ -2,8 +2,9 @@
  * simulated chip (tests/test_firmware_build.py runs it): GPIOR2 gets the
  * number of pairs (of 4096, drawn from an LCG, edge cases first) where
  * fx_mulhi_u or fx_product_16 is off by more than the documented one unit
- * below, or fx_mul (signed, saturating) by more than three; 0xFF on GPIOR0
- * ends the run. */
+ * below, fx_product_24 differs at all from fx_product_high's bits it stands
+ * for, or fx_mul (signed, saturating) is off by more than three; 0xFF on
+ * GPIOR0 ends the run. */
 #include <avr/io.h>
 #include "fixed.h"
 #include "fixed_product.h"
@@ -37,6 +38,12 @@ int main(void)
         const uint16_t b16 = (uint16_t)(b >> (i % 17));
         const uint32_t want16 = (uint32_t)(((uint64_t)a * b16) >> 16), got16 = fx_product_16(a, b16);
         if (got16 > want16 || want16 - got16 > 1)
+            bad++;
+        /* fx_product_24: fx_product_high's bits 24..55 exactly, for 24-bit operands */
+        const uint32_t a24 = a >> 8, b24 = b >> (8 + i % 9);
+        uint16_t mid;
+        const uint32_t hi = fx_product_high(a24, b24, &mid);
+        if (fx_product_24(a24, b24) != (hi << 8 | mid >> 8))
             bad++;
         /* fx_mul: (a * b) / 2^24 towards zero, saturated at the int32 range */
         const int32_t sa = (int32_t)a >> (i % 16), sb = (int32_t)b;

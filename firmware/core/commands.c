@@ -105,7 +105,7 @@ static void put16(uint8_t *p, uint16_t v)
 /* The codes of n values x[] to p, for 0 <= k2 < 65536 (the angles' 20000):
  * fx_mul_u16's 32x16-bit product, inline. A loop of its own, apart from
  * codes' fx_mul call, so that it keeps its registers and saves none. */
-static void codes_narrow(uint8_t *p, const int32_t *x, uint8_t n, uint16_t k2)
+static __attribute__((noinline)) void codes_narrow(uint8_t *p, const int32_t *x, uint8_t n, uint16_t k2)
 {
     for (; n; n--, p += 2) {
         const uint32_t v = (uint32_t)*x++;
@@ -114,17 +114,31 @@ static void codes_narrow(uint8_t *p, const int32_t *x, uint8_t n, uint16_t k2)
     }
 }
 
-/* Any k2. fx_mul's saturated results (INT32_MAX, INT32_MIN) keep their sign
- * here: t is far above code_of's saturation. */
+/* Any k2: fx_mul's product, by its cheaper form when both factors fit 24
+ * bits (the load cells' readings do, and k2 below 0.05 N a count). fx_mul's
+ * saturated results (INT32_MAX, INT32_MIN) keep their sign here: t is far
+ * above code_of's saturation. */
 static void codes(uint8_t *p, const int32_t *x, uint8_t n, int32_t k2)
 {
     if (k2 >= 0 && k2 < 65536) {
         codes_narrow(p, x, n, (uint16_t)k2);
         return;
     }
+    const uint32_t ub = k2 < 0 ? 0u - (uint32_t)k2 : (uint32_t)k2;
     for (; n; n--, p += 2) {
-        const int32_t t = fx_mul(*x++, k2);
-        put16(p, (uint16_t)code_of(t < 0 ? 0u - (uint32_t)t : (uint32_t)t, t < 0));
+        const int32_t v = *x++;
+        const uint32_t ua = v < 0 ? 0u - (uint32_t)v : (uint32_t)v;
+        uint32_t t;
+        uint8_t neg;
+        if ((uint8_t)((ua | ub) >> 24) == 0) {
+            t = fx_product_24(ua, ub);
+            neg = (uint8_t)(((uint32_t)v ^ (uint32_t)k2) >> 24) >= 0x80;
+        } else {
+            const int32_t r = fx_mul(v, k2);
+            neg = r < 0;
+            t = neg ? 0u - (uint32_t)r : (uint32_t)r;
+        }
+        put16(p, (uint16_t)code_of(t, neg));
     }
 }
 

@@ -108,6 +108,53 @@ static inline __attribute__((always_inline)) uint32_t fx_product_high(uint32_t a
 #endif
 }
 
+/* fx_product_high's bits 24..55 (the high word << 8 | mid >> 8, what fx_mul
+ * takes) for a and b below 2^24: the six of its products left when both top
+ * bytes are zero, ~35 cycles against ~110. For the load-cell codes (24-bit
+ * readings); bench/avr/mulhi_check.c compares the two. */
+static inline __attribute__((always_inline)) uint32_t fx_product_24(uint32_t a, uint32_t b)
+{
+#ifdef __AVR__
+    uint32_t r;
+    uint8_t low, zero;   /* the product's byte 2: carries only */
+    __asm__(
+        "clr %B[r]\n\t"
+        "clr %C[r]\n\t"
+        "clr %D[r]\n\t"
+        "clr %[z]\n\t"
+        "mul %A[a], %C[b]\n\t"
+        "mov %[m], r0\n\t"
+        "mov %A[r], r1\n\t"
+        "mul %B[a], %B[b]\n\t"
+        "add %[m], r0\n\t"
+        "adc %A[r], r1\n\t"
+        "adc %B[r], %[z]\n\t"
+        "mul %C[a], %A[b]\n\t"
+        "add %[m], r0\n\t"
+        "adc %A[r], r1\n\t"
+        "adc %B[r], %[z]\n\t"
+        "mul %B[a], %C[b]\n\t"
+        "add %A[r], r0\n\t"
+        "adc %B[r], r1\n\t"
+        "adc %C[r], %[z]\n\t"
+        "mul %C[a], %B[b]\n\t"
+        "add %A[r], r0\n\t"
+        "adc %B[r], r1\n\t"
+        "adc %C[r], %[z]\n\t"
+        "mul %C[a], %C[b]\n\t"
+        "add %B[r], r0\n\t"
+        "adc %C[r], r1\n\t"
+        "clr __zero_reg__"
+        : [r] "=&r"(r), [m] "=&r"(low), [z] "=&r"(zero)
+        : [a] "r"(a), [b] "r"(b)
+        : "r0");
+    (void)low;
+    return r;
+#else
+    return (uint32_t)(((uint64_t)a * b) >> 24);
+#endif
+}
+
 /* (a * b) / 2^16 for a 16-bit b, from 7 of the 8 byte products (the lowest
  * adds under one unit: the result may come out one low): ~45 cycles. For the
  * velocity's Horner steps, where 16 bits of tau are plenty. */
