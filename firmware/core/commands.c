@@ -104,7 +104,8 @@ static void put16(uint8_t *p, uint16_t v)
 
 /* The codes of n values x[] to p, for 0 <= k2 < 65536 (the angles' 20000):
  * fx_mul_u16's 32x16-bit product, inline. A loop of its own, apart from
- * codes' fx_mul call, so that it keeps its registers and saves none. */
+ * codes' fx_mul call, so that it keeps its registers and saves none; not
+ * inlined, or codes gets a second copy (200 B). */
 static __attribute__((noinline)) void codes_narrow(uint8_t *p, const int32_t *x, uint8_t n, uint16_t k2)
 {
     for (; n; n--, p += 2) {
@@ -115,7 +116,8 @@ static __attribute__((noinline)) void codes_narrow(uint8_t *p, const int32_t *x,
 }
 
 /* Any k2: fx_mul's product, by its cheaper form when both factors fit 24
- * bits (the load cells' readings do, and k2 below 0.05 N a count). fx_mul's
+ * bits (24-bit load-cell readings do, and k2 while |cell_scale| < 0.05 N a
+ * count). fx_mul's
  * saturated results (INT32_MAX, INT32_MIN) keep their sign here: t is far
  * above code_of's saturation. */
 static void codes(uint8_t *p, const int32_t *x, uint8_t n, int32_t k2)
@@ -150,7 +152,7 @@ typedef char commands_check_telemetry[PROTO_AT_TELEMETRY_FORCE + 2 * CORE_LOADCE
 
 /* Straight into the frame: a struct of the codes, packed after, took ~550 B
  * of flash and, inlined in the tick, pushed the tick's whole stack frame
- * past the offsets of the short loads (~300 cycles a tick). */
+ * past the offsets of the short loads (a few hundred cycles a tick). */
 void commands_pack_telemetry(uint8_t *p)
 {
     put16(p + PROTO_AT_TELEMETRY_T_US, (uint16_t)core_state.now_us);
