@@ -5,6 +5,7 @@
 #include <string.h>
 #include "commands.h"
 #include "fixed.h"
+#include "fixed_product.h"
 #include "joint_fx.h"
 #include "comms.h"
 #include "core_state.h"
@@ -85,35 +86,88 @@ static void send_info(uint16_t seq)
     }
 }
 
-/* round(x * k2 / 2^25) half away from zero, saturated to +-32767: the wire
- * code of a fixed-point value, k2 being twice the code's scale (fixed.h) */
-static int16_t wire_code(int32_t x, int32_t k2)
+/* Wire codes: round(x * k2 / 2^25) half away from zero, saturated to
+ * +-32767, for a fixed-point x and k2 twice the code's scale (fixed.h). From
+ * t = |x * k2| / 2^24 towards zero as the products of fixed.h give it (so
+ * with their rounding), in 16 bits once t is below saturation. */
+static inline int16_t code_of(uint32_t t, uint8_t neg)
 {
-    int32_t twice;   /* towards zero */
-    if (k2 >= 0 && k2 < 65536) {   /* the angles' 20000: a 32x16-bit product */
-        const uint32_t m = fx_mul_u16(x < 0 ? 0u - (uint32_t)x : (uint32_t)x, (uint16_t)k2) >> (FX_BITS - 16);
-        twice = x < 0 ? -(int32_t)m : (int32_t)m;
-    } else {
-        twice = fx_mul(x, k2);
-    }
-    const int32_t r = twice >= 0 ? (twice + 1) >> 1 : -((1 - twice) >> 1);   /* no division: avr-gcc calls one */
-    return (int16_t)(r > 32767 ? 32767 : r < -32767 ? -32767 : r);
+    const uint16_t c = t >= 0xFFFFu ? 32767u : (uint16_t)((uint16_t)t + 1u) >> 1;
+    return (int16_t)(neg ? -c : c);
 }
 
-void commands_build_telemetry(proto_telemetry_codes_t *m)
+static void put16(uint8_t *p, uint16_t v)
 {
-    m->t_us = core_state.now_us;
-    m->state = core_state.state;
-    m->faults = core_state.faults;
-    m->queue_depth = planner_depth();
-    m->overruns = core_state.overruns;
-    for (uint8_t j = 0; j < CORE_JOINTS; j++) {
-        m->q_meas[j] = wire_code(core_state.q_meas_fx[j], 2L * PROTO_SCALE_TELEMETRY_Q_MEAS);
-        m->q_ref[j] = wire_code(core_state.q_ref_fx[j], 2L * PROTO_SCALE_TELEMETRY_Q_REF);
-        m->u[j] = core_state.u[j];   /* scale 1: the code itself */
+    p[0] = (uint8_t)v;
+    p[1] = (uint8_t)(v >> 8);
+}
+
+/* The codes of n values x[] to p, for 0 <= k2 < 65536 (the angles' 20000):
+ * fx_mul_u16's 32x16-bit product, inline. A loop of its own, apart from
+ * codes' fx_mul call, so that it keeps its registers and saves none; not
+ * inlined, or codes gets a second copy (200 B). */
+static __attribute__((noinline)) void codes_narrow(uint8_t *p, const int32_t *x, uint8_t n, uint16_t k2)
+{
+    for (; n; n--, p += 2) {
+        const uint32_t v = (uint32_t)*x++;
+        const uint8_t neg = (uint8_t)(v >> 24) >= 0x80;   /* a byte: v itself need not be kept */
+        put16(p, (uint16_t)code_of(fx_product_16(neg ? 0u - v : v, k2) >> (FX_BITS - 16), neg));
     }
-    for (uint8_t i = 0; i < CORE_LOADCELLS; i++)
-        m->force[i] = wire_code(core_state.cell_raw[i], settings_fx.force_code_k2);
+}
+
+/* Any k2: fx_mul's product, by its cheaper form when both factors fit 24
+ * bits (24-bit load-cell readings do, and k2 while |cell_scale| < 0.05 N a
+ * count). fx_mul's
+ * saturated results (INT32_MAX, INT32_MIN) keep their sign here: t is far
+ * above code_of's saturation. */
+static void codes(uint8_t *p, const int32_t *x, uint8_t n, int32_t k2)
+{
+    if (k2 >= 0 && k2 < 65536) {
+        codes_narrow(p, x, n, (uint16_t)k2);
+        return;
+    }
+    const uint32_t ub = k2 < 0 ? 0u - (uint32_t)k2 : (uint32_t)k2;
+    for (; n; n--, p += 2) {
+        const int32_t v = *x++;
+        const uint32_t ua = v < 0 ? 0u - (uint32_t)v : (uint32_t)v;
+        uint32_t t;
+        uint8_t neg;
+        if ((uint8_t)((ua | ub) >> 24) == 0) {
+            t = fx_product_24(ua, ub);
+            neg = (uint8_t)(((uint32_t)v ^ (uint32_t)k2) >> 24) >= 0x80;
+        } else {
+            const int32_t r = fx_mul(v, k2);
+            neg = r < 0;
+            t = neg ? 0u - (uint32_t)r : (uint32_t)r;
+        }
+        put16(p, (uint16_t)code_of(t, neg));
+    }
+}
+
+typedef char commands_check_angle_k2[2L * PROTO_SCALE_TELEMETRY_Q_MEAS < 65536 &&
+                                     2L * PROTO_SCALE_TELEMETRY_Q_REF < 65536 ? 1 : -1];
+/* force is the last field: a new one would need its line below */
+typedef char commands_check_telemetry[PROTO_AT_TELEMETRY_FORCE + 2 * CORE_LOADCELLS ==
+                                      PROTO_FIX_TELEMETRY + PROTO_PJ_TELEMETRY * CORE_JOINTS ? 1 : -1];
+
+/* Straight into the frame: a struct of the codes, packed after, took ~550 B
+ * of flash and, inlined in the tick, pushed the tick's whole stack frame
+ * past the offsets of the short loads (a few hundred cycles a tick). */
+void commands_pack_telemetry(uint8_t *p)
+{
+    put16(p + PROTO_AT_TELEMETRY_T_US, (uint16_t)core_state.now_us);
+    put16(p + PROTO_AT_TELEMETRY_T_US + 2, (uint16_t)(core_state.now_us >> 16));
+    p[PROTO_AT_TELEMETRY_STATE] = core_state.state;
+    put16(p + PROTO_AT_TELEMETRY_FAULTS, core_state.faults);
+    p[PROTO_AT_TELEMETRY_QUEUE_DEPTH] = planner_depth();
+    put16(p + PROTO_AT_TELEMETRY_OVERRUNS, core_state.overruns);
+    codes_narrow(p + PROTO_AT_TELEMETRY_Q_MEAS, core_state.q_meas_fx, CORE_JOINTS,
+                 (uint16_t)(2L * PROTO_SCALE_TELEMETRY_Q_MEAS));
+    codes_narrow(p + PROTO_AT_TELEMETRY_Q_REF, core_state.q_ref_fx, CORE_JOINTS,
+                 (uint16_t)(2L * PROTO_SCALE_TELEMETRY_Q_REF));
+    for (uint8_t j = 0; j < CORE_JOINTS; j++)
+        put16(p + PROTO_AT_TELEMETRY_U + 2 * j, (uint16_t)core_state.u[j]);   /* scale 1: the code itself */
+    codes(p + PROTO_AT_TELEMETRY_FORCE, core_state.cell_raw, CORE_LOADCELLS, settings_fx.force_code_k2);
 }
 
 void comms_send_event(uint8_t kind, uint16_t detail)
