@@ -53,7 +53,14 @@ def build(out: Path) -> tuple[Path, str]:
     r = subprocess.run([cc, "-g", "-O1", "-std=c99", "-DFUZZ_STANDALONE", *SAN, *DEFS, *sources,
                         "-o", str(exe), "-lm"], capture_output=True, text=True)
     if r.returncode != 0:
-        pytest.skip(f"cannot build the fuzz target with sanitizers: {r.stderr[-500:]}")
+        # only a toolchain without the sanitizers skips: a target that does
+        # not compile is a failure (it once skipped here unseen for a session)
+        probe = out / "probe.c"
+        probe.write_text("int main(void) { return 0; }\n")
+        p = subprocess.run([cc, *SAN, str(probe), "-o", str(out / "probe")], capture_output=True, text=True)
+        if p.returncode != 0:
+            pytest.skip(f"this C compiler has no sanitizers: {p.stderr[-300:]}")
+        pytest.fail(f"the fuzz target does not compile:\n{r.stderr[-2000:]}")
     return exe, "standalone"
 
 

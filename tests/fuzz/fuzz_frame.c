@@ -96,7 +96,7 @@ int LLVMFuzzerTestOneInput(const uint8_t *data, size_t size)
             core_tick(now, &in, &out);
             for (uint8_t j = 0; j < CORE_JOINTS; j++) {
                 const joint_config_t *c = &joint_cfg[j];
-                real_t raw = (core_state.q_ref[j] - c->enc_offset) / c->enc_scale;
+                real_t raw = (core_q_ref(j) - c->enc_offset) / c->enc_scale;
                 if (out.enable && raw > 0 && raw < 1023)
                     in.enc_raw[j] = (uint16_t)raw;
             }
