@@ -178,28 +178,3 @@ def test_float_build_quantises_within_one_step():
         if f.scale:
             for a, b in zip(got[f.name], vals[f.name]):
                 assert abs(a - b) <= 1.0 / f.scale + 1e-9
-
-
-def test_telemetry_packed_from_wire_codes_decodes_to_code_over_scale(core):
-    """The board packs telemetry from integer wire codes (proto_pack_telemetry_codes):
-    the host decodes each scaled field to code / scale, the rest as they are."""
-    m, joints = core
-    spec = P.MESSAGES["TELEMETRY"]
-    rng = np.random.default_rng(7)
-    for _ in range(50):
-        cs = m.ffi.new("proto_telemetry_codes_t *")
-        codes = {}
-        for f in spec.fields:
-            n = f.n(joints) if f.count is not None else None
-            lo, hi = (-32767, 32767) if f.scale else (0, 200)
-            v = [int(x) for x in rng.integers(lo, hi + 1, size=n)] if n is not None else int(rng.integers(lo, hi + 1))
-            codes[f.name] = v
-        fill_c_struct(cs, spec, codes)
-        wire = c_send(m, spec.id, 1, spec.payload_len(joints), lambda p: m.lib.proto_pack_telemetry_codes(cs, p))
-        got = P.decode(P.StreamDecoder().feed(wire)[0]).fields
-        for f in spec.fields:
-            want = codes[f.name]
-            if f.scale:
-                assert [round(x * f.scale) for x in got[f.name]] == want, f.name
-            else:
-                assert got[f.name] == want, f.name

@@ -152,9 +152,8 @@ static real_t scale_r(int32_t raw, real_t scale, int32_t nan_code)
 """
 
 
-def c_field_decl(f: dict, t: dict, codes: bool = False) -> str:
-    """codes: scaled fields as their wire codes (round(value * scale)), for a board that computes in integers."""
-    ctype = "real_t" if "scale" in f and not codes else CTYPE[f["type"]]
+def c_field_decl(f: dict, t: dict) -> str:
+    ctype = "real_t" if "scale" in f else CTYPE[f["type"]]
     dims = ""
     if "count" in f:
         c = f["count"]
@@ -172,10 +171,10 @@ def c_access(f: dict, idx: list[str]) -> str:
     return f"m->{f['name']}" + "".join(f"[{i}]" for i in idx)
 
 
-def c_elem_code(f: dict, pack: bool, lval: str, codes: bool = False) -> list[str]:
+def c_elem_code(f: dict, pack: bool, lval: str) -> list[str]:
     ty = f["type"]
     size = {"u8": 1, "i8": 1, "u16": 2, "i16": 2, "u32": 4, "i32": 4, "f32": 4}[ty]
-    if "scale" in f and not codes:
+    if "scale" in f:
         lo, hi = LIMITS[ty]
         nan_code = lo if ty[0] == "i" else hi
         lo_s, hi_s = (lo + 1, hi) if ty[0] == "i" else (lo, hi - 1)
@@ -198,7 +197,7 @@ def c_elem_code(f: dict, pack: bool, lval: str, codes: bool = False) -> list[str
             4: [f"{lval} = ({CTYPE[ty]})get_u32(p);"]}[size]
 
 
-def c_field_code(f: dict, t: dict, pack: bool, codes: bool = False) -> list[str]:
+def c_field_code(f: dict, t: dict, pack: bool) -> list[str]:
     size = t["types"][f["type"]]
     loops = []
     if "count" in f:
@@ -206,7 +205,7 @@ def c_field_code(f: dict, t: dict, pack: bool, codes: bool = False) -> list[str]
         loops.append(("i", "CORE_JOINTS" if c == "joints" else "CORE_LOADCELLS" if c == "cells" else str(c)))
     if "inner" in f:
         loops.append(("k", str(f["inner"])))
-    body = c_elem_code(f, pack, c_access(f, [v for v, _ in loops]), codes) + [f"p += {size};"]
+    body = c_elem_code(f, pack, c_access(f, [v for v, _ in loops])) + [f"p += {size};"]
     lines, ind = [], "    "
     for v, n in loops:
         lines.append(f"{ind}for (uint8_t {v} = 0; {v} < {n}; {v}++) {{")
@@ -281,15 +280,10 @@ def gen_h(t: dict) -> str:
         L.append(f"uint16_t proto_pack_{s}(const proto_{s}_t *m, uint8_t *out);")
         L.append(f"uint8_t proto_unpack_{s}(proto_{s}_t *m, const uint8_t *in, uint16_t len);")
         if m.get("c_codes"):
-            L.append("/* The same with scaled fields as their wire codes, round(value * scale) saturated:")
-            L.append(" * what a board computing in integers packs. */")
-            L.append("typedef struct {")
-            L += [c_field_decl(f, t, codes=True) for f in m["fields"]]
-            L.append(f"}} proto_{s}_codes_t;")
+            L.append("/* Scales and where each field starts in the payload, bytes (arrays element")
+            L.append(" * after element), for a board that writes its wire codes (round(value * scale),")
+            L.append(" * saturated) straight into the frame. */")
             L += [f"#define PROTO_SCALE_{m['name']}_{f['name'].upper()} {f['scale']}" for f in m["fields"] if "scale" in f]
-            L.append(f"uint16_t proto_pack_{s}_codes(const proto_{s}_codes_t *m, uint8_t *out);")
-            L.append("/* Where each field starts in the payload, bytes (arrays element after element),")
-            L.append(" * for a board that writes its codes straight into the frame. */")
             L.append(f"enum proto_at_{s} {{")
             for f in m["fields"]:
                 fx, pj = (payload_len(t, {"fields": m["fields"][:m["fields"].index(f)]}, j) for j in (0, 1))
@@ -357,11 +351,6 @@ def gen_c(t: dict) -> str:
         for f in m["fields"]:
             L += c_field_code(f, t, True)
         L += [f"    return (uint16_t)(p - out);", "}", ""]
-        if m.get("c_codes"):
-            L += [f"uint16_t proto_pack_{s}_codes(const proto_{s}_codes_t *m, uint8_t *out)", "{", "    uint8_t *p = out;"]
-            for f in m["fields"]:
-                L += c_field_code(f, t, True, codes=True)
-            L += [f"    return (uint16_t)(p - out);", "}", ""]
         L += [f"uint8_t proto_unpack_{s}(proto_{s}_t *m, const uint8_t *in, uint16_t len)", "{",
               "    const uint8_t *p = in;",
               f"    if (len != PROTO_FIX_{N} + PROTO_PJ_{N} * CORE_JOINTS)",

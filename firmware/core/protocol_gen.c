@@ -513,38 +513,6 @@ uint16_t proto_pack_telemetry(const proto_telemetry_t *m, uint8_t *out)
     return (uint16_t)(p - out);
 }
 
-uint16_t proto_pack_telemetry_codes(const proto_telemetry_codes_t *m, uint8_t *out)
-{
-    uint8_t *p = out;
-    put_u32(p, (uint32_t)m->t_us);
-    p += 4;
-    p[0] = (uint8_t)m->state;
-    p += 1;
-    put_u16(p, (uint16_t)m->faults);
-    p += 2;
-    p[0] = (uint8_t)m->queue_depth;
-    p += 1;
-    put_u16(p, (uint16_t)m->overruns);
-    p += 2;
-    for (uint8_t i = 0; i < CORE_JOINTS; i++) {
-        put_u16(p, (uint16_t)m->q_meas[i]);
-        p += 2;
-    }
-    for (uint8_t i = 0; i < CORE_JOINTS; i++) {
-        put_u16(p, (uint16_t)m->q_ref[i]);
-        p += 2;
-    }
-    for (uint8_t i = 0; i < CORE_JOINTS; i++) {
-        put_u16(p, (uint16_t)m->u[i]);
-        p += 2;
-    }
-    for (uint8_t i = 0; i < CORE_LOADCELLS; i++) {
-        put_u16(p, (uint16_t)m->force[i]);
-        p += 2;
-    }
-    return (uint16_t)(p - out);
-}
-
 uint8_t proto_unpack_telemetry(proto_telemetry_t *m, const uint8_t *in, uint16_t len)
 {
     const uint8_t *p = in;

@@ -232,26 +232,13 @@ typedef struct {
 } proto_telemetry_t;
 uint16_t proto_pack_telemetry(const proto_telemetry_t *m, uint8_t *out);
 uint8_t proto_unpack_telemetry(proto_telemetry_t *m, const uint8_t *in, uint16_t len);
-/* The same with scaled fields as their wire codes, round(value * scale) saturated:
- * what a board computing in integers packs. */
-typedef struct {
-    uint32_t t_us; /* us: board time of the tick (wraps after 71.6 minutes) */
-    uint8_t state; /* arm state */
-    uint16_t faults; /* latched fault bits */
-    uint8_t queue_depth; /* segments: segments queued, the running one included */
-    uint16_t overruns; /* control ticks that started late since boot (saturates) */
-    int16_t q_meas[CORE_JOINTS]; /* rad, wire i16 x 10000: filtered measured angle */
-    int16_t q_ref[CORE_JOINTS]; /* rad, wire i16 x 10000: reference angle */
-    int16_t u[CORE_JOINTS]; /* us|permille, wire i16 x 1: command: servo pulse (us) or linear-actuator duty (per mille, signed) */
-    int16_t force[CORE_LOADCELLS]; /* N, wire i16 x 10: cuff load-cell forces */
-} proto_telemetry_codes_t;
+/* Scales and where each field starts in the payload, bytes (arrays element
+ * after element), for a board that writes its wire codes (round(value * scale),
+ * saturated) straight into the frame. */
 #define PROTO_SCALE_TELEMETRY_Q_MEAS 10000
 #define PROTO_SCALE_TELEMETRY_Q_REF 10000
 #define PROTO_SCALE_TELEMETRY_U 1
 #define PROTO_SCALE_TELEMETRY_FORCE 10
-uint16_t proto_pack_telemetry_codes(const proto_telemetry_codes_t *m, uint8_t *out);
-/* Where each field starts in the payload, bytes (arrays element after element),
- * for a board that writes its codes straight into the frame. */
 enum proto_at_telemetry {
     PROTO_AT_TELEMETRY_T_US = 0,
     PROTO_AT_TELEMETRY_STATE = 4,
