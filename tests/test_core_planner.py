@@ -17,6 +17,9 @@ FX = 2.0 ** 24  # fixed.h
 # integer Horner's few units of 2^-28 * sum|c| (planner.c): the AVR float
 # evaluation it replaced was good to ~1e-7 rad as well.
 Q_TOL = 2e-7
+# Its velocity takes 16 bits of tau (planner.c): within 1e-4 of the joint's
+# maximum speed, a tenth of the linear actuator's per-mille duty step.
+V_TOL = 1e-4
 N = 3
 DEG = math.pi / 180
 
@@ -94,7 +97,7 @@ def test_board_move_reaches_target_in_given_time(m):
     q0 = p.state()[0]
     T = float(np.max(1.875 * np.abs(target - q0) / p.vmax)) * 1.2
     assert p.move(target, T) == ST_OK
-    qs, _ = p.run_until_idle()
+    qs, vs = p.run_until_idle()
     assert len(qs) == pytest.approx(T / DT, abs=2)
     np.testing.assert_allclose(qs[-1], target, atol=Q_TOL)
     assert_safe(p, qs)
@@ -104,7 +107,9 @@ def test_board_move_reaches_target_in_given_time(m):
     tau = np.minimum(tau, 1)
     for j in range(N):
         c = hermite5_ref(q0[j], 0, 0, target[j], 0, 0, T)
-        np.testing.assert_allclose(qs[:, j], quintic_ref(c, T, tau)[0], atol=Q_TOL)
+        q_ref, v_ref, _ = quintic_ref(c, T, tau)
+        np.testing.assert_allclose(qs[:, j], q_ref, atol=Q_TOL)
+        np.testing.assert_allclose(vs[:, j], v_ref, atol=V_TOL * p.vmax[j])
 
 
 def test_shortest_move_respects_speed_and_synchronises(m):
@@ -154,11 +159,12 @@ def test_host_segments_run_back_to_back_continuously(m):
     t = np.arange(1, len(qs) + 1) * DT
     edges = np.cumsum([0] + Ts)
     for j in range(N):
-        ref = np.empty(len(t))
+        ref, vref = np.empty(len(t)), np.empty(len(t))
         for i, (T, coeffs) in enumerate(pieces):
             sel = (t > edges[i] - 1e-9) & (t <= edges[i + 1] + 1e-9)
-            ref[sel] = quintic_ref(coeffs[j], T, (t[sel] - edges[i]) / T)[0]
+            ref[sel], vref[sel], _ = quintic_ref(coeffs[j], T, (t[sel] - edges[i]) / T)
         np.testing.assert_allclose(qs[:, j], ref, atol=Q_TOL)
+        np.testing.assert_allclose(vs[:-1, j], vref[:-1], atol=V_TOL * p.vmax[j])   # the last: at rest
     # continuity: no step in velocity anywhere (second difference bounded)
     assert np.abs(np.diff(vs, axis=0)).max() < 1e-3
 
