@@ -82,8 +82,10 @@ static uint32_t duration_us(const segment_t *s)
 }
 
 /* Queue s in slot: its mantissas, time base and end state, so the tick
- * (and a segment boundary in it) converts nothing. */
-static void store(uint8_t slot, const segment_t *s)
+ * (and a segment boundary in it) converts nothing. The board's own
+ * segments (moves, stops) end at rest by construction: at_rest skips the
+ * float rule a host segment's end is judged by. */
+static void store(uint8_t slot, const segment_t *s, uint8_t at_rest)
 {
     slot_t *d = &queue[slot];
     int z = 0;
@@ -95,7 +97,7 @@ static void store(uint8_t slot, const segment_t *s)
     d->vz = (int8_t)(z - 4);
     d->rest_end = 1;
     for (uint8_t j = 0; j < CORE_JOINTS; j++) {
-        real_t sum = 0, v, a;
+        real_t sum = 0, v = 0, a = 0;
         for (uint8_t k = 0; k < 6; k++)
             sum += REAL_ABS(s->c[j][k]);
         int e = 0;
@@ -106,7 +108,8 @@ static void store(uint8_t slot, const segment_t *s)
         for (uint8_t k = 0; k < 6; k++)
             d->m[j][k] = rounded(ldexp(s->c[j][k], 28 - e));
         d->e[j] = (int8_t)e;
-        quintic_eval(s->c[j], s->duration, 1, 0, &v, &a);
+        if (!at_rest)
+            quintic_eval(s->c[j], s->duration, 1, 0, &v, &a);
         if (REAL_ABS(v) > REST_V || REAL_ABS(a) > 1e-4f)
             d->rest_end = 0;
     }
@@ -244,7 +247,7 @@ uint8_t planner_append(const segment_t *s, uint8_t *bad_joint)
         }
     }
     uint8_t slot = (uint8_t)((head + count) % CORE_QUEUE_LEN);
-    store(slot, s);
+    store(slot, s, 0);
     count++;
     return ST_OK;
 }
@@ -277,7 +280,7 @@ static void run_scratch(uint8_t new_mode)
 {
     head = 0;
     count = 1;
-    store(0, &scratch);
+    store(0, &scratch, 1);
     seg_us = 0;
     mode = new_mode;
 }
@@ -498,7 +501,7 @@ static uint8_t stop_then_go(const real_t q[CORE_JOINTS])
     if (t < MIN_MOVE_TIME)
         t = MIN_MOVE_TIME;
     build_from(end, 0, 0, q, t * (1 + 1e-6f));
-    store(1, &scratch);
+    store(1, &scratch, 1);
     count = 2;
     done_flag = 0;
     return ST_OK;
