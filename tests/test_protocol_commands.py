@@ -192,6 +192,18 @@ def test_motion_refused_in_fault_and_clear_refused_while_cause_persists(ready):
     assert [e["detail"] for e in ready.events(EV_CLEARED)] == [ESTOP]
 
 
+def test_param_set_is_derived_between_ticks(ready):
+    """The tick's integer configuration follows a PARAM_SET before the next tick
+    runs: core_rx derives it, so the tick does not pay for the derivation."""
+    lib = ready.lib
+    pid = {n: p["id"] for n, p in P.PARAMS.items()}
+    before = lib.joint_fx[1].gain
+    assert ready.request("PARAM_SET", param=pid["kp"], joint=1, value=7.5).name == "ACK"
+    assert lib.joint_fx[1].gain == round(7.5 * 2 ** 24) != before     # no tick ran
+    assert ready.request("PARAM_SET", param=pid["host_timeout_ms"], joint=P.NO_JOINT, value=250).name == "ACK"
+    assert lib.settings_fx.host_timeout_us == 250000
+
+
 def test_param_refusals(ready):
     lib = ready.lib
     pid = {n: p["id"] for n, p in P.PARAMS.items()}
