@@ -46,6 +46,9 @@ typedef struct {
     uint8_t rest_end;          /* ends at rest (speed and acceleration) */
 } slot_t;
 static slot_t queue[CORE_QUEUE_LEN];
+/* End state of the segment stored last, the queue's tail (store): what a
+ * new host segment must start from, without converting the tail back. */
+static real_t tail_q[CORE_JOINTS], tail_v[CORE_JOINTS], tail_a[CORE_JOINTS];
 static int32_t fx_q[CORE_JOINTS], fx_v[CORE_JOINTS];
 static uint8_t floats_stale;               /* the tick moved fx_q/fx_v on: ref_q/ref_v lag */
 
@@ -97,9 +100,11 @@ static void store(uint8_t slot, const segment_t *s, uint8_t at_rest)
     d->vz = (int8_t)(z - 4);
     d->rest_end = 1;
     for (uint8_t j = 0; j < CORE_JOINTS; j++) {
-        real_t sum = 0, v = 0, a = 0;
-        for (uint8_t k = 0; k < 6; k++)
+        real_t sum = 0, q = 0, v = 0, a = 0;
+        for (uint8_t k = 0; k < 6; k++) {
             sum += REAL_ABS(s->c[j][k]);
+            q += s->c[j][k];
+        }
         int e = 0;
         frexp(sum, &e);                       /* sum < 2^e */
         /* finer than 2^-48 rad buys nothing; validated segments stay far below
@@ -109,9 +114,12 @@ static void store(uint8_t slot, const segment_t *s, uint8_t at_rest)
             d->m[j][k] = rounded(ldexp(s->c[j][k], 28 - e));
         d->e[j] = (int8_t)e;
         if (!at_rest)
-            quintic_eval(s->c[j], s->duration, 1, 0, &v, &a);
+            quintic_eval(s->c[j], s->duration, 1, &q, &v, &a);
         if (REAL_ABS(v) > REST_V || REAL_ABS(a) > 1e-4f)
             d->rest_end = 0;
+        tail_q[j] = q;
+        tail_v[j] = v;
+        tail_a[j] = a;
     }
 }
 
@@ -208,7 +216,11 @@ static void tail_state(real_t q[], real_t v[], real_t a[])
         }
         return;
     }
-    eval_slot(&queue[(head + count - 1) % CORE_QUEUE_LEN], 1, q, v, a);
+    for (uint8_t j = 0; j < CORE_JOINTS; j++) {
+        q[j] = tail_q[j];
+        v[j] = tail_v[j];
+        a[j] = tail_a[j];
+    }
 }
 
 static int near(real_t x, real_t y, real_t tol)
