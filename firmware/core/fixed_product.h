@@ -215,18 +215,20 @@ static inline __attribute__((always_inline)) uint32_t fx_product_16(uint32_t a, 
 }
 
 /* Signed p by an unsigned fraction t: (p * t) / 2^32 (2^16 for fx_times_16),
- * towards zero; the magnitude through the products above. */
+ * rounded down. The unsigned product of p's two's complement bits is
+ * p * t + 2^32 * t for a negative p, so one subtraction of t corrects it
+ * (cheaper than negating p before and the product after). */
 static inline __attribute__((always_inline)) int32_t fx_times(int32_t p, uint32_t t)
 {
     uint16_t mid;
-    const uint32_t r = fx_product_high(p < 0 ? 0u - (uint32_t)p : (uint32_t)p, t, &mid);
-    return p < 0 ? -(int32_t)r : (int32_t)r;
+    const uint32_t r = fx_product_high((uint32_t)p, t, &mid);
+    return (int32_t)(p < 0 ? r - t : r);
 }
 
 static inline __attribute__((always_inline)) int32_t fx_times_16(int32_t p, uint16_t t)
 {
-    const uint32_t r = fx_product_16(p < 0 ? 0u - (uint32_t)p : (uint32_t)p, t);
-    return p < 0 ? -(int32_t)r : (int32_t)r;
+    const uint32_t r = fx_product_16((uint32_t)p, t);
+    return (int32_t)(p < 0 ? r - ((uint32_t)t << 16) : r);
 }
 
 #endif
