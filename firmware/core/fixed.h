@@ -27,8 +27,8 @@ uint32_t fx_mul_u16(uint32_t a, uint16_t b);
 /* (a * b) / 2^32, unsigned, rounded down (on the AVR: to within one unit below). */
 uint32_t fx_mulhi_u(uint32_t a, uint32_t b);
 
-/* (p * t) / 2^32 for t unsigned, rounded towards zero (on the AVR to within
- * one unit more): planner.c scales the velocity with it. */
+/* (p * t) / 2^32 for t unsigned, rounded down (on the AVR to within one
+ * unit below): planner.c scales the velocity with it. */
 int32_t fx_mulhi(int32_t p, uint32_t t);
 
 #endif
