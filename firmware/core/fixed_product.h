@@ -214,14 +214,17 @@ static inline __attribute__((always_inline)) uint32_t fx_product_16(uint32_t a, 
 #endif
 }
 
-/* Signed p by an unsigned fraction t: (p * t) / 2^32 (2^16 for fx_times_16),
- * rounded down. The unsigned product of p's two's complement bits is
- * p * t + 2^32 * t for a negative p, so one subtraction of t corrects it
- * (cheaper than negating p before and the product after). */
+/* Signed p by an unsigned fraction t: (p * t) / 2^32 to nearest (2^16 for
+ * fx_times_16, rounded down). The unsigned product of p's two's complement
+ * bits is p * t + 2^32 * t for a negative p, so one subtraction of t
+ * corrects it (cheaper than negating p before and the product after). The
+ * nearest: the trajectory's Horner steps then round without a bias. */
 static inline __attribute__((always_inline)) int32_t fx_times(int32_t p, uint32_t t)
 {
     uint16_t mid;
-    const uint32_t r = fx_product_high((uint32_t)p, t, &mid);
+    uint32_t r = fx_product_high((uint32_t)p, t, &mid);
+    if (mid & 0x8000u)
+        r++;
     return (int32_t)(p < 0 ? r - t : r);
 }
 

@@ -42,6 +42,8 @@ typedef struct {
     real_t duration, inv_us;   /* s; 1 / duration in us: tau without a division per tick */
     uint32_t dur_us;           /* duration in us, rounded */
     uint32_t vk;               /* 2^28 / duration in s = vk * 2^vz, vk in [2^31, 2^32) */
+    uint32_t tk;               /* (2^63 - 1) / (dur_us << tb): tau = seg_us / dur_us in integers */
+    uint8_t tb;                /* dur_us << tb has its top bit set */
     int8_t e[CORE_JOINTS], vz;
     uint8_t rest_end;          /* ends at rest (speed and acceleration) */
 } slot_t;
@@ -84,6 +86,30 @@ static uint32_t duration_us(const segment_t *s)
     return (uint32_t)(s->duration * 1e6f + 0.5f);
 }
 
+/* tk and tb of the slot: (2^63 - 1) / n for n = us << tb in [2^31, 2^32),
+ * by long division (the quotient fits 32 bits; the first 31 bits of the
+ * dividend, all ones, are below n). */
+static void __attribute__((noinline)) time_base(slot_t *d, uint32_t us)
+{
+    uint8_t b = 0;
+    while (!(us & 0x80000000UL)) {
+        us <<= 1;
+        b++;
+    }
+    uint32_t r = 0x7FFFFFFFUL, q = 0;
+    for (uint8_t i = 0; i < 32; i++) {
+        const uint8_t carry = (uint8_t)(r >> 31);
+        r = r << 1 | 1u;
+        q <<= 1;
+        if (carry || r >= us) {
+            r -= us;
+            q |= 1u;
+        }
+    }
+    d->tb = b;
+    d->tk = q;
+}
+
 /* Queue s in slot: its mantissas, time base and end state, so the tick
  * (and a segment boundary in it) converts nothing. The board's own
  * segments (moves, stops) end at rest by construction: at_rest skips the
@@ -95,6 +121,7 @@ static void store(uint8_t slot, const segment_t *s, uint8_t at_rest)
     d->duration = s->duration;
     d->inv_us = 1.0f / (s->duration * 1e6f);
     d->dur_us = duration_us(s);
+    time_base(d, d->dur_us);
     frexp(d->inv_us * 1e6f, &z);          /* 1 / duration in [2^(z-1), 2^z) */
     d->vk = (uint32_t)ldexp(d->inv_us * 1e6f, 32 - z);
     d->vz = (int8_t)(z - 4);
@@ -593,9 +620,10 @@ void planner_step(uint32_t dt_us, int32_t q[CORE_JOINTS], int32_t v[CORE_JOINTS]
             segment_finished();
         if (count > 0 && (mode == PLAN_RUNNING || mode == PLAN_STOPPING)) {
             const slot_t *s = &queue[head];
-            const real_t t = ldexp((real_t)seg_us * s->inv_us, 32);   /* tau * 2^32 */
+            /* tau * 2^32 = seg_us * 2^32 / dur_us (seg_us < dur_us, so < 2^32) */
+            const uint32_t t = (uint32_t)fx_mulhi((int32_t)((seg_us << s->tb) >> 1), s->tk) << 2;
             for (uint8_t j = 0; j < CORE_JOINTS; j++)
-                eval_fx(s, j, t < (real_t)4294967040.0 ? (uint32_t)t : 0xFFFFFF00u);
+                eval_fx(s, j, t);
             floats_stale = 1;
         }
     }
