@@ -27,10 +27,11 @@
 #define CORE_LOADCELLS 3
 
 /* Default control rate, Hz (the period is 1e6 / rate us). The tick measured
- * in simavr during a move (bench/RESULTS.md) takes 19 % (median) to 50 %
- * (worst: a segment boundary) of a 200 Hz period for 3 joints at 16 MHz;
- * 5 joints take 15 % to 39 % of a 100 Hz period (at 200 Hz their worst
- * tick, 79 %, would leave the board too little). */
+ * in simavr during a move (bench/RESULTS.md) takes 13 % (median) to 14 %
+ * (worst) of a 200 Hz period for 3 joints at 16 MHz; 5 joints take 10 % to
+ * 11 % of a 100 Hz period. 5 joints stay at 100 Hz: the tick where a stream
+ * runs dry and the stop is built, and the SEGMENT handling ticks cannot
+ * interrupt (store in planner.c), grow with the joints. */
 #ifndef CORE_TICK_HZ
 #if CORE_JOINTS > 3
 #define CORE_TICK_HZ 100

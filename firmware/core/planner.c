@@ -39,10 +39,10 @@ static real_t ref_q[CORE_JOINTS], ref_v[CORE_JOINTS], ref_a[CORE_JOINTS];
  * back (slot_coeffs), within 2^(e - 29) of the queued ones. */
 typedef struct {
     int32_t m[CORE_JOINTS][6];
-    real_t duration, inv_us;   /* s; 1 / duration in us: tau without a division per tick */
+    real_t duration, inv_us;   /* s; 1 / duration in us (the slow paths' tau) */
     uint32_t dur_us;           /* duration in us, rounded */
     uint32_t vk;               /* 2^28 / duration in s = vk * 2^vz, vk in [2^31, 2^32) */
-    uint32_t tk;               /* (2^63 - 1) / (dur_us << tb): tau = seg_us / dur_us in integers */
+    uint32_t tk;               /* (2^63 - 1) / (dur_us << tb): the tick's tau in integers */
     uint8_t tb;                /* dur_us << tb has its top bit set */
     int8_t e[CORE_JOINTS], vz;
     uint8_t rest_end;          /* ends at rest (speed and acceleration) */
@@ -92,6 +92,8 @@ static uint32_t duration_us(const segment_t *s)
 static void __attribute__((noinline)) time_base(slot_t *d, uint32_t us)
 {
     uint8_t b = 0;
+    if (!us)
+        us = 1;   /* validated durations are >= one tick; never loop forever */
     while (!(us & 0x80000000UL)) {
         us <<= 1;
         b++;
