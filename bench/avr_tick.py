@@ -20,6 +20,10 @@ FIGURES = {
     "avr_tick_j3_worst": Spec("AVR control tick, 3 joints, worst", "cycles", ("<", 2000), fmt="{:,.0f}"),
     "avr_tick_j5_median": Spec("AVR control tick, 5 joints, median", "cycles", ("<", 3000), fmt="{:,.0f}"),
     "avr_tick_j5_worst": Spec("AVR control tick, 5 joints, worst", "cycles", ("<", 3000), fmt="{:,.0f}"),
+    "avr_tick_dry_j3": Spec("AVR tick where a host stream runs dry while moving (smooth stop built), 3 joints",
+                            "cycles", fmt="{:,.0f}"),
+    "avr_tick_dry_j5": Spec("AVR tick where a host stream runs dry while moving (smooth stop built), 5 joints",
+                            "cycles", fmt="{:,.0f}"),
     "avr_horner_float_per_joint": Spec("Baseline: float Horner position + velocity, one joint, median",
                                        "cycles", target_text="baseline", fmt="{:,.0f}"),
 }
@@ -111,7 +115,26 @@ def run_group(ctx: dict) -> dict[str, Result]:
             if r["refused"]:
                 note += "; WARNING: the board refused a benchmark segment, so the move was shorter"
             res[f"avr_tick_j{joints}_{key}"] = Result(c, note, baseline=f"{base}; paper: 20 Hz loop", detail=r)
+        res[f"avr_tick_dry_j{joints}"] = _dry_tick(cycles, core, out, joints, hz)
     return res
+
+
+def _dry_tick(cycles: Path, core: list[str], out: Path, joints: int, hz: int) -> Result:
+    """The same move cut after its third segment, which ends moving: the worst tick is the one where
+    the queue runs dry and the board builds its smooth stop (rare, so not in the figures above)."""
+    elf = out / f"tick{joints}_dry.elf"
+    try:
+        run(["avr-gcc", *AVR_FLAGS, f"-DCORE_JOINTS={joints}", "-DBENCH_SEGMENTS=3",
+             f"-I{ROOT / 'firmware/core'}", str(ROOT / "bench/avr/tick_bench.c"), *core, "-Wl,--gc-sections",
+             "-o", str(elf)], f"building the {joints}-joint dry-stream benchmark")
+        r = _measure(cycles, elf)
+    except RuntimeError as e:
+        return Result(None, _why(e))
+    if r["faulted"]:
+        return Result(None, "not measured: the arm faulted during the dry-stream move", detail=r)
+    c = r["tick"]["worst"]
+    return Result(c, f"tick_bench.c with BENCH_SEGMENTS=3, worst of {r['ticks']} ticks: {c / F_CPU * 1e3:.1f} ms "
+                     f"at 16 MHz, {c / (F_CPU / hz):.0%} of the default {hz} Hz tick", detail=r)
 
 
 def _why(e: Exception) -> str:

@@ -17,6 +17,10 @@
 uint8_t persist_write(const uint8_t *blob, uint16_t len) { (void)blob; (void)len; return 0; }
 uint16_t persist_read(uint8_t *blob, uint16_t max) { (void)blob; (void)max; return 0; }
 
+#ifndef BENCH_SEGMENTS
+#define BENCH_SEGMENTS 4
+#endif
+
 static core_inputs_t in;
 static core_outputs_t out;
 static uint8_t sink[64];
@@ -51,10 +55,12 @@ int main(void)
     safety_hello();
     for (int i = 0; i < 20; i++)
         tick(&now, 0);
-    /* four host segments through via points with nonzero velocity, then rest */
+    /* four host segments through via points with nonzero velocity, then rest;
+     * with -DBENCH_SEGMENTS=3 the stream runs dry while moving, and the tick
+     * where the board builds its smooth stop is the worst */
     real_t q[CORE_JOINTS], v[CORE_JOINTS], a[CORE_JOINTS];
     planner_state(q, v, a);
-    for (uint8_t k = 0; k < 4; k++) {
+    for (uint8_t k = 0; k < BENCH_SEGMENTS; k++) {
         seg.duration = 0.5f;
         for (uint8_t j = 0; j < CORE_JOINTS; j++) {
             real_t span = joint_cfg[j].v_max * 0.4f * 0.5f;

@@ -234,6 +234,16 @@ void planner_init(const real_t q0[CORE_JOINTS], uint32_t period_us)
     rest_at(q0);
 }
 
+/* The end state of the queue's last segment (store kept it). */
+static void tail_end(real_t q[], real_t v[], real_t a[])
+{
+    for (uint8_t j = 0; j < CORE_JOINTS; j++) {
+        q[j] = tail_q[j];
+        v[j] = tail_v[j];
+        a[j] = tail_a[j];
+    }
+}
+
 /* The state the queue ends in: where a new host segment must start. */
 static void tail_state(real_t q[], real_t v[], real_t a[])
 {
@@ -245,11 +255,7 @@ static void tail_state(real_t q[], real_t v[], real_t a[])
         }
         return;
     }
-    for (uint8_t j = 0; j < CORE_JOINTS; j++) {
-        q[j] = tail_q[j];
-        v[j] = tail_v[j];
-        a[j] = tail_a[j];
-    }
+    tail_end(q, v, a);
 }
 
 static int near(real_t x, real_t y, real_t tol)
@@ -604,8 +610,9 @@ static void segment_finished(void)
         done_flag = 1;
         return;
     }
-    /* the queue ran dry while moving: stop smoothly from the end state */
-    eval_slot(s, 1, ref_q, ref_v, ref_a);
+    /* the queue ran dry while moving: stop smoothly from the end state (the
+     * segment was the queue's tail, whose end store kept) */
+    tail_end(ref_q, ref_v, ref_a);
     floats_stale = 0;
     mode = PLAN_RUNNING;   /* planner_stop needs a moving mode to build the stop */
     planner_stop();
