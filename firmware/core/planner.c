@@ -205,15 +205,6 @@ static void eval(const segment_t *s, real_t tau, real_t q[], real_t v[], real_t 
         quintic_eval(s->c[j], s->duration, tau, q ? &q[j] : 0, v ? &v[j] : 0, a ? &a[j] : 0);
 }
 
-static void eval_slot(const slot_t *s, real_t tau, real_t q[], real_t v[], real_t a[])
-{
-    real_t c[6];
-    for (uint8_t j = 0; j < CORE_JOINTS; j++) {
-        slot_coeffs(s, j, c);
-        quintic_eval(c, s->duration, tau, q ? &q[j] : 0, v ? &v[j] : 0, a ? &a[j] : 0);
-    }
-}
-
 static void rest_at(const real_t q[])
 {
     for (uint8_t j = 0; j < CORE_JOINTS; j++) {
@@ -336,7 +327,12 @@ static void run_scratch(uint8_t new_mode)
 static void refresh_accel(void)
 {
     if ((mode == PLAN_RUNNING || mode == PLAN_STOPPING) && count > 0) {
-        eval_slot(&queue[head], (real_t)seg_us * queue[head].inv_us, 0, 0, ref_a);
+        const slot_t *s = &queue[head];
+        real_t c[6];
+        for (uint8_t j = 0; j < CORE_JOINTS; j++) {
+            slot_coeffs(s, j, c);
+            quintic_eval(c, s->duration, (real_t)seg_us * s->inv_us, 0, 0, &ref_a[j]);
+        }
     }
 }
 
