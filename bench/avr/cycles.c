@@ -1,7 +1,8 @@
 /* simavr harness of the tick benchmarks: runs an ELF, timestamps its GPIOR0
  * marks in CPU cycles (1/2 around a tick, 3/4 around the work between ticks)
  * and prints per-tick figures as JSON: the tick alone, the work between
- * ticks, and the two together per tick. 0xFF on GPIOR0 ends the run; GPIOR1
+ * ticks, and the two together per tick (CYCLES_DUMP=1 in the environment
+ * also lists every tick's cycles on stderr). 0xFF on GPIOR0 ends the run; GPIOR1
  * flags a refused segment (0xEE) or a fault (0xEF); GPIOR2 is a count the
  * program reports. */
 #include <stdio.h>
@@ -93,5 +94,8 @@ int main(int argc, char **argv)
         stats("amortised", ticks, n, 0);
     }
     printf("}\n");
+    if (getenv("CYCLES_DUMP"))   /* which tick is slow: index and cycles, one a line */
+        for (int i = 0; i < n; i++)
+            fprintf(stderr, "%d %lu\n", i, ticks[i]);
     return 0;
 }
