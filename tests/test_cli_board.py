@@ -240,7 +240,8 @@ def _wait_moving(log: Path, rows_moving: int, timeout: float = 20.0) -> None:
         time.sleep(0.01)
         if log.exists():
             _, rows = read_log(log)
-            if sum(x["state"] == "MOVING" for x in rows) >= rows_moving:
+            # the CLI is still writing: a header or row read half-written has no state yet
+            if sum(x.get("state") == "MOVING" for x in rows) >= rows_moving:
                 return
     raise AssertionError(f"{log} shows no motion")
 
@@ -425,7 +426,7 @@ def test_ctrl_c_during_a_move_stops_the_arm(arm_sim, tmp_path):
         time.sleep(0.05)
         if log.exists():
             _, rows = read_log(log)
-            moving = sum(x["state"] == "MOVING" for x in rows) > 100     # 1 s into the move
+            moving = sum(x.get("state") == "MOVING" for x in rows) > 100     # 1 s in (half-written: no state)
     assert moving
     proc.send_signal(signal.SIGINT)
     out, err = proc.communicate(timeout=20)
