@@ -1,7 +1,8 @@
 """AVR control tick in CPU cycles, counted by simavr on the real core built for
 the ATmega2560 (bench/avr/tick_bench.c: an ideal arm, a four-segment move;
 bench/avr/cycles.c counts the cycles between GPIOR0 marks), and the float
-Horner baseline (bench/avr/horner_bench.c) measured the same way."""
+Horner baseline (bench/avr/horner_bench.c) and the forward-difference floor
+(bench/avr/fd_bench.c) measured the same way."""
 from __future__ import annotations
 
 import json
@@ -26,6 +27,8 @@ FIGURES = {
                             "cycles", fmt="{:,.0f}"),
     "avr_horner_float_per_joint": Spec("Baseline: float Horner position + velocity, one joint, median",
                                        "cycles", target_text="baseline", fmt="{:,.0f}"),
+    "avr_fd_floor_per_joint": Spec("Floor: exact int64 forward differences of position + velocity, one joint",
+                                   "cycles", target_text="floor", fmt="{:,.0f}"),
 }
 
 
@@ -88,6 +91,8 @@ def run_group(ctx: dict) -> dict[str, Result]:
     except RuntimeError as e:
         res["avr_horner_float_per_joint"] = Result(None, _why(e))
 
+    res["avr_fd_floor_per_joint"] = _fd_floor(cycles, out)
+
     for joints in (3, 5):
         elf = out / f"tick{joints}.elf"
         try:
@@ -135,6 +140,25 @@ def _dry_tick(cycles: Path, core: list[str], out: Path, joints: int, hz: int) ->
     c = r["tick"]["worst"]
     return Result(c, f"tick_bench.c with BENCH_SEGMENTS=3, worst of {r['ticks']} ticks: {c / F_CPU * 1e3:.1f} ms "
                      f"at 16 MHz, {c / (F_CPU / hz):.0%} of the default {hz} Hz tick", detail=r)
+
+
+def _fd_floor(cycles: Path, out: Path) -> Result:
+    """What the trajectory alone costs a joint with the cheapest exact method at a fixed tick, against the
+    per-joint share of the tick targets: the measured case for why those targets are out of reach."""
+    elf = out / "fd.elf"
+    try:
+        run(["avr-gcc", *AVR_FLAGS, str(ROOT / "bench/avr/fd_bench.c"), "-Wl,--gc-sections", "-o", str(elf)],
+            "building the forward-difference floor")
+        r = _measure(cycles, elf)
+    except RuntimeError as e:
+        return Result(None, _why(e))
+    if r["faulted"]:
+        return Result(None, "not measured: the forward differences disagreed with the polynomials", detail=r)
+    c = r["tick"]["median"]
+    return Result(c, f"bench/avr/fd_bench.c: 5 + 4 chained int64 additions in AVR assembly, the tick's q and v "
+                     f"their high words, checked against the polynomials; trajectory only, already "
+                     f"{3 * c / 2000:.0%} of the 3-joint target and {5 * c / 3000:.0%} of the 5-joint one",
+                  detail=r)
 
 
 def _why(e: Exception) -> str:
