@@ -27,9 +27,16 @@ FIGURES = {
                             "cycles", fmt="{:,.0f}"),
     "avr_horner_float_per_joint": Spec("Baseline: float Horner position + velocity, one joint, median",
                                        "cycles", target_text="baseline", fmt="{:,.0f}"),
+    "avr_telemetry_frame_j3": Spec("Telemetry frame encoding in the tick, 3 joints", "cycles", fmt="{:,.0f}"),
+    "avr_telemetry_frame_j5": Spec("Telemetry frame encoding in the tick, 5 joints", "cycles", fmt="{:,.0f}"),
     "avr_fd_floor_per_joint": Spec("Floor: exact int64 forward differences of position + velocity, one joint",
                                    "cycles", target_text="floor", fmt="{:,.0f}"),
+    "avr_tick_bound_j3": Spec("Lower bound of a 1 kHz tick, 3 joints: trajectory floor + telemetry at 200 frames/s",
+                              "cycles", ("<", 2000), fmt="{:,.0f}"),
+    "avr_tick_bound_j5": Spec("Lower bound of a 1 kHz tick, 5 joints: trajectory floor + telemetry at 200 frames/s",
+                              "cycles", ("<", 3000), fmt="{:,.0f}"),
 }
+LINK_FRAMES_HZ = 200       # the link target's telemetry rate
 
 
 def _tools() -> None:
@@ -121,7 +128,42 @@ def run_group(ctx: dict) -> dict[str, Result]:
                 note += "; WARNING: the board refused a benchmark segment, so the move was shorter"
             res[f"avr_tick_j{joints}_{key}"] = Result(c, note, baseline=f"{base}; paper: 20 Hz loop", detail=r)
         res[f"avr_tick_dry_j{joints}"] = _dry_tick(cycles, core, out, joints, hz)
+        res[f"avr_telemetry_frame_j{joints}"] = frame = _frame_cost(cycles, core, out, joints)
+        res[f"avr_tick_bound_j{joints}"] = _bound(joints, res["avr_fd_floor_per_joint"], frame)
     return res
+
+
+def _frame_cost(cycles: Path, core: list[str], out: Path, joints: int) -> Result:
+    """The benchmark move with a telemetry frame every tick and with none: the difference of the mean
+    ticks is what one frame costs the tick (codes, CRC and COBS; the UART copy is outside)."""
+    mean = {}
+    try:
+        for every in (0, 1):
+            elf = out / f"tick{joints}_telemetry{every}.elf"
+            run(["avr-gcc", *AVR_FLAGS, f"-DCORE_JOINTS={joints}", f"-DBENCH_TELEMETRY={every}",
+                 f"-I{ROOT / 'firmware/core'}", str(ROOT / "bench/avr/tick_bench.c"), *core, "-Wl,--gc-sections",
+                 "-o", str(elf)], f"building the {joints}-joint telemetry benchmark")
+            r = _measure(cycles, elf)
+            if r["faulted"] or r["refused"]:
+                return Result(None, "not measured: the telemetry benchmark move faulted or was refused", detail=r)
+            mean[every] = r["tick"]["mean"]
+    except RuntimeError as e:
+        return Result(None, _why(e))
+    return Result(round(mean[1] - mean[0]), f"tick_bench.c with a frame every tick (BENCH_TELEMETRY=1, mean "
+                  f"{mean[1]:,.0f}) minus none (BENCH_TELEMETRY=0, mean {mean[0]:,.0f})")
+
+
+def _bound(joints: int, fd: Result, frame: Result) -> Result:
+    """What a 1 kHz tick costs at least: each joint's trajectory by the cheapest exact method, and the
+    link target's 200 frames/s spread over the ticks, with filter, safety and controllers free."""
+    if fd.value is None or frame.value is None:
+        return Result(None, "not measured: needs the forward-difference floor and the telemetry frame")
+    share = frame.value * LINK_FRAMES_HZ / TICK_HZ_TARGET
+    return Result(round(joints * fd.value + share),
+                  f"{joints} x {fd.value:,} (forward-difference floor) + {frame.value:,} x {LINK_FRAMES_HZ}/"
+                  f"{TICK_HZ_TARGET} (a frame every {TICK_HZ_TARGET // LINK_FRAMES_HZ}th tick), with the filter, "
+                  f"safety checks and controllers counted as free: with this frame encoding no tick that evaluates the "
+                  f"trajectory exactly can cost less")
 
 
 def _dry_tick(cycles: Path, core: list[str], out: Path, joints: int, hz: int) -> Result:

@@ -12,6 +12,8 @@
 #include "planner.h"
 #include "quintic.h"
 #include "safety.h"
+#include "settings.h"
+#include "joint_fx.h"
 #include "persist.h"
 
 uint8_t persist_write(const uint8_t *blob, uint16_t len) { (void)blob; (void)len; return 0; }
@@ -20,6 +22,8 @@ uint16_t persist_read(uint8_t *blob, uint16_t max) { (void)blob; (void)max; retu
 #ifndef BENCH_SEGMENTS
 #define BENCH_SEGMENTS 4
 #endif
+/* -DBENCH_TELEMETRY=0 / 1: no telemetry, or a frame every tick (default: the
+ * board's default rate); the difference of the two is a frame's cost */
 
 static core_inputs_t in;
 static core_outputs_t out;
@@ -44,6 +48,10 @@ int main(void)
 {
     uint32_t now = 0;
     core_init(now, 1);
+#ifdef BENCH_TELEMETRY
+    settings.telemetry_hz = BENCH_TELEMETRY ? settings.tick_hz : 0;
+    core_config_changed();
+#endif
     /* the planner rests where the encoders read from the first tick on (a
      * reference jumping from 0 there tripped the encoder-jump check) */
     real_t mid[CORE_JOINTS];
