@@ -58,9 +58,22 @@ def read_log(path: Path) -> tuple[list[str], list[dict]]:
 
 
 @pytest.fixture(scope="module")
-def arm_sim():
+def _shared_sim():
     with sim.start(speed=SPEED) as h:
         yield h
+
+
+@pytest.fixture
+def arm_sim(_shared_sim):
+    """The module's simulator, left at rest and out of FAULT after each test, so one failing test
+    (a stream killed mid-move latches HOST_SILENT) does not fail the tests after it."""
+    yield _shared_sim
+    st = status(_shared_sim.port)
+    if st["state"] != "IDLE":
+        with connect(_shared_sim.port) as arm:
+            arm.stop()
+            if arm.status().state == "FAULT":
+                arm.clear()
 
 
 def status(port: str) -> dict:
