@@ -11,3 +11,4 @@
 #include "fixed.h"
 #include "joint_fx.h"
 #include "control.h"
+#include "yield.h"

@@ -342,6 +342,29 @@ def test_commands_do_not_stall_the_control_tick(board, arm):
     assert board.stats()["tick_interval_cycles"]["max"] < 1.5 * 16e6 / arm.info()["tick_hz"]
 
 
+def test_a_1khz_tick_streams_segments_on_time():
+    """At tick_hz 1000 (the fastest 3 joints may choose) the whole-segment
+    checks of a streamed reach yield often enough that no tick is late by the
+    4 periods that raise FAULT_OVERRUN (a stretch between yields took up to
+    3.8 ms before; the reach was refused, the arm faulted)."""
+    with avrsim.start(speed=0) as b, Link(b.port, heartbeat=0.04) as lk:
+        lk.wait_telemetry(lambda t: t["state"] == IDLE, WALL)
+        lk.param_set("tick_hz", 1000)
+        lk.param_set("telemetry_hz", 200)
+        q0 = np.radians([-20.0, 30.0, 60.0])
+        lk.move(q0.tolist(), duration=0)
+        idle_after_motion(lk, sim_s=60.0)
+        over0 = lk.next_telemetry(WALL)["overruns"]
+        arm = Exo3()
+        plan = plan_reach(arm.fk(np.array(lk.next_telemetry(WALL)["q_ref"])), arm.fk(np.radians([10, 40, 80])))
+        assert len(plan.segments) >= 3
+        drain(lk)
+        assert lk.send_plan(plan) == len(plan.segments)
+        last = idle_after_motion(lk, sim_s=60.0)[-1]
+        assert last["faults"] == 0, P.fault_names(last["faults"])
+        assert last["overruns"] - over0 <= 2, f"{last['overruns'] - over0} late ticks"
+
+
 def test_real_time_pacing_and_duration():
     t0 = time.monotonic()
     with avrsim.start(speed=1.0, duration=1.0) as b:

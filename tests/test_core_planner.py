@@ -169,6 +169,78 @@ def test_host_segments_run_back_to_back_continuously(m):
     assert np.abs(np.diff(vs, axis=0)).max() < 1e-3
 
 
+def _yielding(p, fn):
+    """Run fn at each of the core's yield points (where the board runs due ticks)."""
+    cb = p.ffi.callback("void(void)", fn)
+    p.lib.core_set_yield(cb)
+    return cb
+
+
+def test_segment_appended_while_ticks_cross_a_boundary(m):
+    """Ticks run inside a SEGMENT's validation and conversion (the board's
+    yields) and carry the running segment into the next: the new one still goes
+    to the queue's end, and the whole path is the piecewise polynomial."""
+    p = Planner(m)
+    q0 = p.state()[0]
+    via = [q0 + [0.02, 0.01, 0.015], q0 + [0.04, 0.02, 0.03], q0 + [0.05, 0.025, 0.04]]
+    vel = [np.array([0.02, 0.01, 0.015]), np.array([0.01, 0.005, 0.01]), np.zeros(3)]
+    Ts = [1.0, 1.5, 2.0]
+    prev = (q0, np.zeros(3), np.zeros(3))
+    pieces = []
+    for T, q1, v1 in zip(Ts, via, vel):
+        pieces.append((T, [hermite5_ref(prev[0][j], prev[1][j], 0, q1[j], v1[j], 0, T) for j in range(N)]))
+        prev = (q1, v1, np.zeros(3))
+    for T, coeffs in pieces[:2]:
+        assert p.append(T, coeffs) == (ST_OK, 0xFF)
+    assert p.lib.planner_start() == ST_OK
+    qs, vs = p.step(int(round(0.96 / DT)))            # 20 ticks before the first boundary
+    during = []
+    cb = _yielding(p, lambda: during.append(p.step()))
+    try:
+        assert p.append(*pieces[2]) == (ST_OK, 0xFF)
+    finally:
+        p.lib.core_set_yield(p.ffi.NULL)
+    assert len(during) > 40                           # the boundary was crossed in the yields
+    assert p.lib.planner_depth() == 2                 # piece 1 ran out, pieces 2 and 3 queued
+    rest_q, rest_v = p.run_until_idle()
+    qs = np.vstack([qs] + [d[0] for d in during] + [rest_q])
+    vs = np.vstack([vs] + [d[1] for d in during] + [rest_v])
+    del cb
+    t = np.arange(1, len(qs) + 1) * DT
+    edges = np.cumsum([0] + Ts)
+    assert t[-1] == pytest.approx(edges[-1], abs=DT)
+    for j in range(N):
+        ref, vref = np.empty(len(t)), np.empty(len(t))
+        for i, (T, coeffs) in enumerate(pieces):
+            sel = (t > edges[i] - 1e-9) & (t <= edges[i + 1] + 1e-9)
+            ref[sel], vref[sel], _ = quintic_ref(coeffs[j], T, (t[sel] - edges[i]) / T)
+        np.testing.assert_allclose(qs[:, j], ref, atol=Q_TOL)
+        np.testing.assert_allclose(vs[:-1, j], vref[:-1], atol=V_TOL * p.vmax[j])
+
+
+def test_queue_dropped_during_validation_refuses_the_segment(m):
+    """A fault in a tick run inside a SEGMENT's validation drops the queue
+    (safety holds the arm): the segment is refused as BAD_STATE and nothing is
+    queued, even one that starts where the arm now rests."""
+    p = Planner(m)
+    q0 = p.state()[0]
+    coeffs = [hermite5_ref(q0[j], 0, 0, q0[j] + 0.02, 0, 0, 5) for j in range(N)]
+    calls = []
+
+    def fault():
+        if not calls:
+            p.lib.planner_abort()
+        calls.append(1)
+    cb = _yielding(p, fault)
+    try:
+        assert p.append(5, coeffs)[0] == ST_BAD_STATE
+    finally:
+        p.lib.core_set_yield(p.ffi.NULL)
+    del cb
+    assert calls and p.lib.planner_depth() == 0
+    assert p.append(5, coeffs) == (ST_OK, 0xFF)       # the same segment, no fault: queued
+
+
 def test_discontinuous_segment_refused(m):
     p = Planner(m)
     q0 = p.state()[0]

@@ -231,6 +231,21 @@ def test_param_refusals(ready):
     expect_nak(ready, "PARAM_SET", "PARAM_RANGE", joint=P.NO_JOINT, param=pid["tick_hz"], value=150)
 
 
+@pytest.mark.parametrize("joints, fastest", [(3, 1000), (5, 500)])
+def test_tick_hz_stops_at_what_the_board_sustains(joints, fastest):
+    """tick_hz is refused above CORE_TICK_HZ_MAX (5 joints at 1 kHz would need all of the AVR's
+    CPU, bench/link.py); at the bound it is taken and derived."""
+    m5 = load_core(joints=joints)
+    m5.lib.persist_ram_erase()
+    b = Board(m5, joints=joints)
+    b.hello()
+    pid = {n: p["id"] for n, p in P.PARAMS.items()}
+    if fastest < 1000:
+        expect_nak(b, "PARAM_SET", "PARAM_RANGE", joint=P.NO_JOINT, param=pid["tick_hz"], value=fastest + 1)
+    assert b.request("PARAM_SET", joint=P.NO_JOINT, param=pid["tick_hz"], value=fastest).name == "ACK"
+    assert b.lib.settings.tick_hz == fastest and b.lib.core_tick_period_us() == 1_000_000 // fastest
+
+
 def test_rest_only_requests_refused_while_moving(ready, m):
     lib = ready.lib
     q1 = ready.qref(); q1[0] += 0.05

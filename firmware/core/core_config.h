@@ -39,6 +39,19 @@
 #endif
 #endif
 
+/* Fastest tick_hz a PARAM_SET may choose (the table allows 1000). Measured
+ * in simavr with board moves and streamed segments (bench/link.py, rate
+ * run): 3 joints at 1 kHz use ~81 % of the CPU with no tick late by a period
+ * in thousands; 5 joints at 1 kHz need all of it and miss 5 % of the ticks,
+ * at 500 Hz they use ~69 %. */
+#ifndef CORE_TICK_HZ_MAX
+#if CORE_JOINTS > 3
+#define CORE_TICK_HZ_MAX 500
+#else
+#define CORE_TICK_HZ_MAX 1000
+#endif
+#endif
+
 /* Floating type of the core: float on the AVR (where double is float anyway);
  * native builds may choose double with -DCORE_REAL_DOUBLE. */
 #ifdef CORE_REAL_DOUBLE

@@ -68,7 +68,7 @@ static uint8_t consistent(void)
             !(c->servo_min_us < c->servo_max_us))
             return ST_PARAM_RANGE;
     }
-    if (settings.telemetry_hz > settings.tick_hz)
+    if (settings.telemetry_hz > settings.tick_hz || settings.tick_hz > CORE_TICK_HZ_MAX)
         return ST_PARAM_RANGE;
     uint32_t bits = (uint32_t)settings.telemetry_hz * 10u *
                     FRAME_WIRE_LEN(PROTO_FIX_TELEMETRY + PROTO_PJ_TELEMETRY * CORE_JOINTS);

@@ -25,6 +25,8 @@ static uint32_t steps;               /* ticks stepped while moving (detects tick
 static uint32_t tick_us;             /* control period, us */
 static uint8_t mode;                 /* enum planner_mode */
 static uint8_t done_flag;
+static uint8_t epoch;                /* bumped when the queue is dropped or replaced (a segment
+                                        validated meanwhile no longer belongs to it) */
 static segment_t scratch;            /* segment under construction (move, stop) */
 static real_t ref_q[CORE_JOINTS], ref_v[CORE_JOINTS], ref_a[CORE_JOINTS];
 
@@ -112,13 +114,17 @@ static void __attribute__((noinline)) time_base(slot_t *d, uint32_t us)
     d->tk = q;
 }
 
-/* Queue s in slot: its mantissas, time base and end state, so the tick
- * (and a segment boundary in it) converts nothing. The board's own
- * segments (moves, stops) end at rest by construction: at_rest skips the
- * float rule a host segment's end is judged by. */
-static void store(uint8_t slot, const segment_t *s, uint8_t at_rest)
+typedef struct {
+    real_t q[CORE_JOINTS], v[CORE_JOINTS], a[CORE_JOINTS];
+} end_state_t;
+
+/* s as the tick evaluates it (slot_t) and its end state, so the tick (and a
+ * segment boundary in it) converts nothing. The board's own segments (moves,
+ * stops) end at rest by construction: at_rest skips the float rule a host
+ * segment's end is judged by. yields: let due ticks run between joints (d
+ * and end must then be private to the caller). */
+static void convert(slot_t *d, end_state_t *end, const segment_t *s, uint8_t at_rest, uint8_t yields)
 {
-    slot_t *d = &queue[slot];
     int z = 0;
     d->duration = s->duration;
     d->inv_us = 1.0f / (s->duration * 1e6f);
@@ -129,6 +135,8 @@ static void store(uint8_t slot, const segment_t *s, uint8_t at_rest)
     d->vz = (int8_t)(z - 4);
     d->rest_end = 1;
     for (uint8_t j = 0; j < CORE_JOINTS; j++) {
+        if (yields)
+            core_yield();
         real_t sum = 0, q = 0, v = 0, a = 0;
         for (uint8_t k = 0; k < 6; k++) {
             sum += REAL_ABS(s->c[j][k]);
@@ -146,10 +154,28 @@ static void store(uint8_t slot, const segment_t *s, uint8_t at_rest)
             quintic_eval(s->c[j], s->duration, 1, &q, &v, &a);
         if (REAL_ABS(v) > REST_V || REAL_ABS(a) > 1e-4f)
             d->rest_end = 0;
-        tail_q[j] = q;
-        tail_v[j] = v;
-        tail_a[j] = a;
+        end->q[j] = q;
+        end->v[j] = v;
+        end->a[j] = a;
     }
+}
+
+/* The queue's tail is now the segment whose end state this is. */
+static void set_tail(const end_state_t *end)
+{
+    for (uint8_t j = 0; j < CORE_JOINTS; j++) {
+        tail_q[j] = end->q[j];
+        tail_v[j] = end->v[j];
+        tail_a[j] = end->a[j];
+    }
+}
+
+/* Queue a board segment (move, stop) in slot: nothing yields meanwhile. */
+static void store(uint8_t slot, const segment_t *s)
+{
+    end_state_t end;
+    convert(&queue[slot], &end, s, 1, 0);
+    set_tail(&end);
 }
 
 /* The slow paths' floats of joint j in a queued segment. */
@@ -262,30 +288,44 @@ uint8_t planner_append(const segment_t *s, uint8_t *bad_joint)
         return ST_BAD_STATE;
     if (count >= CORE_QUEUE_LEN)
         return ST_QUEUE_FULL;
-    /* Validation is pure and slow: ticks may run meanwhile (yield.h). The
-     * queue is touched only after it, with the state read afresh. */
+    /* Validation, the continuity check and the conversion are slow: due ticks
+     * run meanwhile (yield.h), so no stretch between them delays a 1 kHz tick
+     * by a period. They work on the segment and private copies only; the
+     * queue is touched at the end, after the state is read afresh: a fault
+     * or a stop meanwhile dropped or replaced the queue (epoch), a segment
+     * finishing only moved head on ((head + count) % LEN, the new slot, and
+     * the tail's end state stay). */
+    const uint8_t epoch0 = epoch;
     yield_allow(1);
     uint8_t st = check(s, bad_joint);
+    real_t q[CORE_JOINTS], v[CORE_JOINTS], a[CORE_JOINTS], q0, v0, a0;
+    if (st == ST_OK) {
+        floats_sync();   /* ticks may have run */
+        tail_state(q, v, a);
+        for (uint8_t j = 0; j < CORE_JOINTS && st == ST_OK; j++) {
+            core_yield();
+            quintic_eval(s->c[j], s->duration, 0, &q0, &v0, &a0);
+            if (!near(q0, q[j], PLANNER_CONT_TOL_Q) || !near(v0, v[j], PLANNER_CONT_TOL_V) ||
+                !near(a0, a[j], PLANNER_CONT_TOL_A)) {
+                if (bad_joint)
+                    *bad_joint = j;
+                st = ST_DISCONTINUOUS;
+            }
+        }
+    }
+    slot_t d;
+    end_state_t end;
+    if (st == ST_OK)
+        convert(&d, &end, s, 0, 1);
     yield_allow(-1);
     if (st != ST_OK)
-        return st;
-    if (mode == PLAN_STOPPING)
+        return epoch != epoch0 ? ST_BAD_STATE : st;
+    if (epoch != epoch0 || mode == PLAN_STOPPING)
         return ST_BAD_STATE;
     if (count >= CORE_QUEUE_LEN)
         return ST_QUEUE_FULL;
-    real_t q[CORE_JOINTS], v[CORE_JOINTS], a[CORE_JOINTS], q0, v0, a0;
-    tail_state(q, v, a);
-    for (uint8_t j = 0; j < CORE_JOINTS; j++) {
-        quintic_eval(s->c[j], s->duration, 0, &q0, &v0, &a0);
-        if (!near(q0, q[j], PLANNER_CONT_TOL_Q) || !near(v0, v[j], PLANNER_CONT_TOL_V) ||
-            !near(a0, a[j], PLANNER_CONT_TOL_A)) {
-            if (bad_joint)
-                *bad_joint = j;
-            return ST_DISCONTINUOUS;
-        }
-    }
-    uint8_t slot = (uint8_t)((head + count) % CORE_QUEUE_LEN);
-    store(slot, s, 0);
+    queue[(uint8_t)((head + count) % CORE_QUEUE_LEN)] = d;
+    set_tail(&end);
     count++;
     return ST_OK;
 }
@@ -316,9 +356,10 @@ static void build_move(const real_t q1[], real_t duration, const real_t v0[], co
 /* Make scratch the only segment and run it. */
 static void run_scratch(uint8_t new_mode)
 {
+    epoch++;
     head = 0;
     count = 1;
-    store(0, &scratch, 1);
+    store(0, &scratch);
     seg_us = 0;
     mode = new_mode;
 }
@@ -475,6 +516,7 @@ uint8_t planner_move_to(const real_t q[CORE_JOINTS], real_t duration, uint8_t *b
 void planner_abort(void)
 {
     floats_sync();
+    epoch++;
     head = count = 0;
     seg_us = 0;
     mode = PLAN_IDLE;
@@ -544,7 +586,7 @@ static uint8_t stop_then_go(const real_t q[CORE_JOINTS])
     if (t < MIN_MOVE_TIME)
         t = MIN_MOVE_TIME;
     build_from(end, 0, 0, q, t * (1 + 1e-6f));
-    store(1, &scratch, 1);
+    store(1, &scratch);
     count = 2;
     done_flag = 0;
     return ST_OK;
@@ -576,6 +618,7 @@ void planner_rebase(const real_t q[CORE_JOINTS])
     floats_sync();
     if (mode != PLAN_IDLE)
         return;
+    epoch++;
     head = count = 0;
     rest_at(q);
 }

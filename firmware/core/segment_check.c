@@ -90,6 +90,9 @@ static uint8_t sample_verdict(const job_t *j, const sample_t *x)
 static uint8_t check_span(const job_t *j, real_t a, const sample_t *sa, real_t b, const sample_t *sb,
                           uint8_t depth)
 {
+    /* a span's bounds take ~1.2 ms on the AVR (simavr): a due tick runs
+     * before each of its three parts, so even a 1 kHz tick is not late */
+    core_yield();
     const real_t *c = j->c;
     const real_t h = b - a;
     const real_t h4 = h * h * h * h / 384;
@@ -103,6 +106,7 @@ static uint8_t check_span(const job_t *j, real_t a, const sample_t *sa, real_t b
     if (lo - pos_pad < j->q_min || hi + pos_pad > j->q_max)
         verdict = ST_LIMIT;
     if (verdict == ST_OK) {
+        core_yield();
         hermite_range(sa->d, sb->d, sa->s, sb->s, h, &lo, &hi);
         if (lo - vel_pad < -j->vlim * (1 + EPS_V) || hi + vel_pad > j->vlim * (1 + EPS_V))
             verdict = ST_SPEED;
@@ -111,6 +115,7 @@ static uint8_t check_span(const job_t *j, real_t a, const sample_t *sa, real_t b
         return verdict;
     sample_t sm;
     const real_t m = (a + b) / 2;
+    core_yield();
     sample_at(c, m, &sm);
     verdict = sample_verdict(j, &sm);
     if (verdict != ST_OK)
@@ -139,11 +144,11 @@ uint8_t segment_check_joint(const real_t c[6], real_t duration,
     sample_t prev, cur;
     const real_t h = 1.0f / (SAMPLES - 1);
     for (int i = 0; i < SAMPLES; i++) {
+        core_yield();
         sample_at(c, i * h, &cur);
         uint8_t v = sample_verdict(&job, &cur);
         if (v == ST_OK && i > 0) {
             v = check_span(&job, (i - 1) * h, &prev, i * h, &cur, 0);
-            core_yield();   /* a span takes ~2 ms on the AVR: let a due tick run */
         }
         if (v != ST_OK)
             return v;

@@ -112,7 +112,7 @@ PARAM_SOURCES = [
 ]
 
 PARAMS = [
-    {'id': 1, 'name': 'tick_hz', 'per_joint': False, 'store': 'settings', 'field': 'tick_hz', 'type': 'u16', 'unit': 'Hz', 'min': 50, 'max': 1000, 'live': False, 'default_source': 'settings_reset() in firmware/core/settings.c (CORE_TICK_HZ)', 'doc': 'control rate; telemetry_hz must not exceed it'},
+    {'id': 1, 'name': 'tick_hz', 'per_joint': False, 'store': 'settings', 'field': 'tick_hz', 'type': 'u16', 'unit': 'Hz', 'min': 50, 'max': 1000, 'live': False, 'default_source': 'settings_reset() in firmware/core/settings.c (CORE_TICK_HZ)', 'doc': 'control rate; telemetry_hz must not exceed it; at most 500 with more than 3 joints (CORE_TICK_HZ_MAX)'},
     {'id': 2, 'name': 'telemetry_hz', 'per_joint': False, 'store': 'settings', 'field': 'telemetry_hz', 'type': 'u16', 'unit': 'Hz', 'min': 0, 'max': 1000, 'live': True, 'default_source': 'settings_reset() in firmware/core/settings.c', 'doc': 'telemetry frames per second, 0 = off; at most tick_hz, and refused when the frames would need more than 85% of the serial line'},
     {'id': 3, 'name': 'host_timeout_ms', 'per_joint': False, 'store': 'settings', 'field': 'host_timeout_ms', 'type': 'u16', 'unit': 'ms', 'min': 0, 'max': 10000, 'live': True, 'default_source': 'settings_reset() in firmware/core/settings.c', 'doc': 'host silence while moving that raises HOST_SILENT, 0 = off'},
     {'id': 4, 'name': 'stop_time', 'per_joint': False, 'store': 'settings', 'field': 'stop_time', 'type': 'real', 'unit': 's', 'min': 0.05, 'max': 5, 'live': True, 'default_source': 'settings_reset() in firmware/core/settings.c', 'doc': 'duration of a smooth stop'},
