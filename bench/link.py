@@ -9,8 +9,9 @@ the loop), with exo.link on the host side.
    moves (reaches streamed as SEGMENTs, board MOVEs), frames counted by their
    sequence numbers; then INFO's stack high-water mark and the harness's
    cycle statistics of the whole firmware tick.
-3. The 1 kHz tick the tick targets budget for: tick_hz 1000, telemetry at 200 Hz (150 for 5 joints),
-   board MOVEs (and for 3 joints streamed reaches), for 3 and 5 joints: the
+3. The fastest tick each build accepts (CORE_TICK_HZ_MAX: 1 kHz, the rate the
+   tick targets budget for, for 3 joints; 500 Hz for 5), telemetry at 200 Hz
+   (150 for 5 joints), board MOVEs (and for 3 joints streamed reaches): the
    CPU load while moving (time not asleep, from two harness snapshots) and the
    late ticks.
 
@@ -54,12 +55,13 @@ FIGURES = {
                        target_text="reported", fmt="{:,.0f}"),
     "firmware_tick_median": Spec("Whole firmware tick in closed loop (board layer + core), median", "cycles",
                                  fmt="{:,.0f}"),
-    "rate_1khz_load_j3": Spec("CPU load at a 1 kHz tick while moving, 3 joints (whole firmware)", "%",
+    "rate_fast_load_j3": Spec("CPU load at a 1 kHz tick while moving, 3 joints (whole firmware)", "%",
                               ("<", 20), fmt="{:.0f}"),
-    "rate_1khz_late_j3": Spec("Late ticks at a 1 kHz tick while moving, 3 joints", "per 1,000 ticks", fmt="{:.2f}"),
-    "rate_1khz_load_j5": Spec("CPU load at a 1 kHz tick while moving, 5 joints (whole firmware)", "%",
-                              ("<", 20), fmt="{:.0f}"),
-    "rate_1khz_late_j5": Spec("Late ticks at a 1 kHz tick while moving, 5 joints", "per 1,000 ticks", fmt="{:.2f}"),
+    "rate_fast_late_j3": Spec("Late ticks at a 1 kHz tick while moving, 3 joints", "per 1,000 ticks", fmt="{:.2f}"),
+    "rate_fast_load_j5": Spec("CPU load at a 500 Hz tick (the fastest 5 joints accept) while moving, 5 joints "
+                              "(whole firmware)", "%", fmt="{:.0f}"),
+    "rate_fast_late_j5": Spec("Late ticks at a 500 Hz tick while moving, 5 joints", "per 1,000 ticks",
+                              fmt="{:.2f}"),
     "firmware_tick_max": Spec("Whole firmware tick in closed loop (board layer + core), worst", "cycles",
                               fmt="{:,.0f}"),
 }
@@ -208,13 +210,13 @@ def _throughput_run(sim_s: float) -> dict:
             "harness": harness, "faults": faults, "refusals": refusals, "motions": motions, "wall_s": wall}
 
 
-RATE_HZ = 1000
+RATE_HZ = {3: 1000, 5: 500}   # CORE_TICK_HZ_MAX
 RATE_MOTIONS = 4
 RATE_TELEMETRY_HZ = {3: TELEMETRY_HZ, 5: 150}   # 5 joints' frames fit 181 a second on the line
 
 
 def _rate_run(joints: int) -> dict:
-    """RATE_MOTIONS motions at tick_hz RATE_HZ: 3 joints alternate board MOVEs and streamed reaches between
+    """RATE_MOTIONS motions at tick_hz RATE_HZ[joints]: 3 joints alternate board MOVEs and streamed reaches between
     POSES (as the throughput run), 5 joints board MOVEs 0.1 rad back and forth."""
     from exo import avrsim
     from exo.kinematics import Exo3
@@ -224,7 +226,7 @@ def _rate_run(joints: int) -> dict:
     with avrsim.start(speed=0, seed=7, joints=joints) as board:
         with Link(board.port, heartbeat=HEARTBEAT) as lk:
             lk.wait_telemetry(lambda t: t["state"] == IDLE, WALL)
-            lk.param_set("tick_hz", RATE_HZ)
+            lk.param_set("tick_hz", RATE_HZ[joints])
             lk.param_set("telemetry_hz", RATE_TELEMETRY_HZ[joints])
             t0 = lk.wait_telemetry(lambda t: True, WALL)
             s0 = board.stats()
@@ -250,7 +252,7 @@ def _rate_run(joints: int) -> dict:
     span = s1["sim_s"] - s0["sim_s"]
     late = t1["overruns"] - t0["overruns"]
     return {"tick_hz": tick_hz, "span_s": span, "load": 100 * busy / span, "late": late,
-            "late_per_1000": 1000 * late / (span * RATE_HZ), "faults": faults,
+            "late_per_1000": 1000 * late / (span * RATE_HZ[joints]), "faults": faults,
             "core_tick_median": s1["core_tick_cycles"]["median"], "core_tick_max": s1["core_tick_cycles"]["max"]}
 
 
@@ -260,10 +262,10 @@ def _rate_results(joints: int) -> dict[str, Result]:
         f", {RATE_MOTIONS} motions, {r['span_s']:.1f} simulated s at tick_hz {r['tick_hz']:.0f}, telemetry " \
         f"{RATE_TELEMETRY_HZ[joints]} Hz; core_tick median {r['core_tick_median']:,}, worst {r['core_tick_max']:,} cycles" + \
         (f"; FAULTs: {r['faults']}" if r["faults"] else "")
-    return {f"rate_1khz_load_j{joints}": Result(round(r["load"], 1), "harness cpu_load (time not asleep, "
+    return {f"rate_fast_load_j{joints}": Result(round(r["load"], 1), "harness cpu_load (time not asleep, "
                                                  "the UART interrupts included) between two snapshots: " + what,
                                                  detail=r),
-            f"rate_1khz_late_j{joints}": Result(round(r["late_per_1000"], 2), f"{r['late']} late ticks "
+            f"rate_fast_late_j{joints}": Result(round(r["late_per_1000"], 2), f"{r['late']} late ticks "
                                                  f"(TELEMETRY.overruns) over the same run: " + what)}
 
 
