@@ -193,6 +193,7 @@ def test_params_get_set_list(arm_sim):
     assert r.returncode == 2 and "per joint" in one_line(r.stderr)
     r = exo("params", "set", "telemetry_hz", "5000", port=p)      # refused by the board
     assert r.returncode == 2 and "PARAM_RANGE" in one_line(r.stderr)
+    assert "allowed 0 to 1000 Hz" in one_line(r.stderr) and "at most tick_hz" in one_line(r.stderr)
 
 
 def test_watch_and_record(arm_sim, tmp_path):

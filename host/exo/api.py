@@ -828,7 +828,15 @@ class Arm:
         return self._request("PARAM_GET", lambda: self.link.param_get(name, joint))
 
     def set_param(self, name: str, value: float, joint: int | None = None) -> None:
-        self._request("PARAM_SET", lambda: self.link.param_set(name, value, joint))
+        try:
+            self._request("PARAM_SET", lambda: self.link.param_set(name, value, joint))
+        except Refused as e:
+            spec = P.PARAMS.get(name)
+            if spec is None or e.nak is None or e.nak.status != P.ST["PARAM_RANGE"]:
+                raise
+            # what the rule is, so the caller can pick a value the board takes
+            raise Refused(f"{e} ({name} = {value:g}; allowed {spec['min']:g} to {spec['max']:g} {spec['unit']}: "
+                          f"{spec['doc']})", e.nak) from None
         self._restore = [r for r in self._restore if r[0] != name]   # the caller's value stays
         if name == "goal_time":
             self._goal_time = None
