@@ -68,6 +68,13 @@ def _measure(cycles: Path, elf: Path) -> dict:
     return json.loads(run([str(cycles), str(elf)], f"simavr on {elf.name}", timeout=300).strip().splitlines()[-1])
 
 
+def _tick_variant(cycles: Path, core: list[str], elf: Path, joints: int, defines: list[str], what: str) -> dict:
+    """tick_bench.c with the core for `joints` joints and extra -D defines, built and run in simavr."""
+    run(["avr-gcc", *AVR_FLAGS, f"-DCORE_JOINTS={joints}", *defines, f"-I{ROOT / 'firmware/core'}",
+         str(ROOT / "bench/avr/tick_bench.c"), *core, "-Wl,--gc-sections", "-o", str(elf)], f"building {what}")
+    return _measure(cycles, elf)
+
+
 def run_group(ctx: dict) -> dict[str, Result]:
     _tools()
     out = ensure_build() / "avr"
@@ -101,12 +108,9 @@ def run_group(ctx: dict) -> dict[str, Result]:
     res["avr_fd_floor_per_joint"] = _fd_floor(cycles, out)
 
     for joints in (3, 5):
-        elf = out / f"tick{joints}.elf"
         try:
-            run(["avr-gcc", *AVR_FLAGS, f"-DCORE_JOINTS={joints}", f"-I{ROOT / 'firmware/core'}",
-                 str(ROOT / "bench/avr/tick_bench.c"), *core, "-Wl,--gc-sections", "-o", str(elf)],
-                f"building the {joints}-joint tick benchmark")
-            r = _measure(cycles, elf)
+            r = _tick_variant(cycles, core, out / f"tick{joints}.elf", joints, [],
+                              f"the {joints}-joint tick benchmark")
         except RuntimeError as e:
             for key in ("median", "worst"):
                 res[f"avr_tick_j{joints}_{key}"] = Result(None, _why(e))
@@ -139,11 +143,8 @@ def _frame_cost(cycles: Path, core: list[str], out: Path, joints: int) -> Result
     mean = {}
     try:
         for every in (0, 1):
-            elf = out / f"tick{joints}_telemetry{every}.elf"
-            run(["avr-gcc", *AVR_FLAGS, f"-DCORE_JOINTS={joints}", f"-DBENCH_TELEMETRY={every}",
-                 f"-I{ROOT / 'firmware/core'}", str(ROOT / "bench/avr/tick_bench.c"), *core, "-Wl,--gc-sections",
-                 "-o", str(elf)], f"building the {joints}-joint telemetry benchmark")
-            r = _measure(cycles, elf)
+            r = _tick_variant(cycles, core, out / f"tick{joints}_telemetry{every}.elf", joints,
+                              [f"-DBENCH_TELEMETRY={every}"], f"the {joints}-joint telemetry benchmark")
             if r["faulted"] or r["refused"]:
                 return Result(None, "not measured: the telemetry benchmark move faulted or was refused", detail=r)
             mean[every] = r["tick"]["mean"]
@@ -169,12 +170,9 @@ def _bound(joints: int, fd: Result, frame: Result) -> Result:
 def _dry_tick(cycles: Path, core: list[str], out: Path, joints: int, hz: int) -> Result:
     """The same move cut after its third segment, which ends moving: the worst tick is the one where
     the queue runs dry and the board builds its smooth stop (rare, so not in the figures above)."""
-    elf = out / f"tick{joints}_dry.elf"
     try:
-        run(["avr-gcc", *AVR_FLAGS, f"-DCORE_JOINTS={joints}", "-DBENCH_SEGMENTS=3",
-             f"-I{ROOT / 'firmware/core'}", str(ROOT / "bench/avr/tick_bench.c"), *core, "-Wl,--gc-sections",
-             "-o", str(elf)], f"building the {joints}-joint dry-stream benchmark")
-        r = _measure(cycles, elf)
+        r = _tick_variant(cycles, core, out / f"tick{joints}_dry.elf", joints, ["-DBENCH_SEGMENTS=3"],
+                          f"the {joints}-joint dry-stream benchmark")
     except RuntimeError as e:
         return Result(None, _why(e))
     if r["faulted"]:

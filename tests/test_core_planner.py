@@ -91,6 +91,19 @@ def assert_safe(p, qs):
         assert np.all(speed <= p.vmax * (1 + 1e-4) + 2 * Q_TOL / DT), speed.max(axis=0) / p.vmax
 
 
+def assert_piecewise(p, qs, vs, pieces):
+    """The executed reference (one row a tick from the start) equals the piecewise polynomial."""
+    t = np.arange(1, len(qs) + 1) * DT
+    edges = np.cumsum([0] + [T for T, _ in pieces])
+    for j in range(N):
+        ref, vref = np.empty(len(t)), np.empty(len(t))
+        for i, (T, coeffs) in enumerate(pieces):
+            sel = (t > edges[i] - 1e-9) & (t <= edges[i + 1] + 1e-9)
+            ref[sel], vref[sel], _ = quintic_ref(coeffs[j], T, (t[sel] - edges[i]) / T)
+        np.testing.assert_allclose(qs[:, j], ref, atol=Q_TOL)
+        np.testing.assert_allclose(vs[:-1, j], vref[:-1], atol=V_TOL * p.vmax[j])   # the last: at rest
+
+
 def test_board_move_reaches_target_in_given_time(m):
     p = Planner(m)
     target = p.qmin + 0.7 * (p.qmax - p.qmin)
@@ -155,16 +168,7 @@ def test_host_segments_run_back_to_back_continuously(m):
     assert p.lib.planner_start() == ST_OK
     qs, vs = p.run_until_idle()
     assert_safe(p, qs)
-    # the executed reference equals the piecewise polynomial
-    t = np.arange(1, len(qs) + 1) * DT
-    edges = np.cumsum([0] + Ts)
-    for j in range(N):
-        ref, vref = np.empty(len(t)), np.empty(len(t))
-        for i, (T, coeffs) in enumerate(pieces):
-            sel = (t > edges[i] - 1e-9) & (t <= edges[i + 1] + 1e-9)
-            ref[sel], vref[sel], _ = quintic_ref(coeffs[j], T, (t[sel] - edges[i]) / T)
-        np.testing.assert_allclose(qs[:, j], ref, atol=Q_TOL)
-        np.testing.assert_allclose(vs[:-1, j], vref[:-1], atol=V_TOL * p.vmax[j])   # the last: at rest
+    assert_piecewise(p, qs, vs, pieces)
     # continuity: no step in velocity anywhere (second difference bounded)
     assert np.abs(np.diff(vs, axis=0)).max() < 1e-3
 
@@ -206,16 +210,8 @@ def test_segment_appended_while_ticks_cross_a_boundary(m):
     qs = np.vstack([qs] + [d[0] for d in during] + [rest_q])
     vs = np.vstack([vs] + [d[1] for d in during] + [rest_v])
     del cb
-    t = np.arange(1, len(qs) + 1) * DT
-    edges = np.cumsum([0] + Ts)
-    assert t[-1] == pytest.approx(edges[-1], abs=DT)
-    for j in range(N):
-        ref, vref = np.empty(len(t)), np.empty(len(t))
-        for i, (T, coeffs) in enumerate(pieces):
-            sel = (t > edges[i] - 1e-9) & (t <= edges[i + 1] + 1e-9)
-            ref[sel], vref[sel], _ = quintic_ref(coeffs[j], T, (t[sel] - edges[i]) / T)
-        np.testing.assert_allclose(qs[:, j], ref, atol=Q_TOL)
-        np.testing.assert_allclose(vs[:-1, j], vref[:-1], atol=V_TOL * p.vmax[j])
+    assert len(qs) * DT == pytest.approx(sum(Ts), abs=DT)
+    assert_piecewise(p, qs, vs, pieces)
 
 
 def test_queue_dropped_during_validation_refuses_the_segment(m):

@@ -30,7 +30,7 @@
  * in simavr during a move (bench/RESULTS.md) takes 13 % (median) to 14 %
  * (worst) of a 200 Hz period for 3 joints at 16 MHz; 5 joints take 10 % to
  * 11 % of a 100 Hz period. 5 joints stay at 100 Hz: the tick where a stream
- * runs dry and the stop is built takes 84.4k cycles for them, 5.3 ms. */
+ * runs dry and the stop is built takes 85.4k cycles for them, 5.3 ms. */
 #ifndef CORE_TICK_HZ
 #if CORE_JOINTS > 3
 #define CORE_TICK_HZ 100
