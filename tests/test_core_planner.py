@@ -348,10 +348,27 @@ wild = st.one_of(st.floats(allow_nan=True, allow_infinity=True), st.floats(-5, 5
 @given(ops=st.lists(st.tuples(st.integers(0, 6), st.lists(wild, min_size=4, max_size=4),
                               st.integers(1, 400)), max_size=12))
 def test_no_call_sequence_leaves_limits_or_speed(m, ops):
-    """Property: whatever is asked, the reference stays inside the limits and under v_max."""
+    """Property: whatever is asked, the reference stays inside the limits and under v_max,
+    also with ticks run inside a move's or a segment's checks (the board's yields)."""
     p = Planner(m)
     trace = [p.state()[0]]
+    per_yield = [0]
+
+    def in_yield():
+        for _ in range(per_yield[0]):
+            trace.extend(p.step()[0])
+    cb = _yielding(p, in_yield)
+    try:
+        run_ops(p, ops, trace, per_yield)
+    finally:
+        p.lib.core_set_yield(p.ffi.NULL)
+    del cb
+    assert_safe(p, np.array(trace))
+
+
+def run_ops(p, ops, trace, per_yield):
     for op, xs, ticks in ops:
+        per_yield[0] = ticks % 3
         if op == 0:
             p.move(xs[:3], xs[3])
         elif op == 1:
@@ -370,9 +387,9 @@ def test_no_call_sequence_leaves_limits_or_speed(m, ops):
             p.lib.planner_resume()
         else:
             p.lib.planner_abort()
+        per_yield[0] = 0
         q, _ = p.step(ticks)
         trace.extend(q)
-    assert_safe(p, np.array(trace))
 
 
 @pytest.mark.parametrize("t1,t2", [(3.0, 1.0), (6.0, 2.0), (10.0, 0.5), (2.0, 3.0)])
