@@ -27,6 +27,10 @@ FIGURES = {
                             "cycles", fmt="{:,.0f}"),
     "avr_horner_float_per_joint": Spec("Baseline: float Horner position + velocity, one joint, median",
                                        "cycles", target_text="baseline", fmt="{:,.0f}"),
+    "avr_yield_stretch_j3": Spec("Longest stretch between yields while a segment is checked and queued, 3 joints",
+                                 "cycles", ("<", 16000), fmt="{:,.0f}"),
+    "avr_yield_stretch_j5": Spec("Longest stretch between yields while a segment is checked and queued, 5 joints",
+                                 "cycles", ("<", 16000), fmt="{:,.0f}"),
     "avr_telemetry_frame_j3": Spec("Telemetry frame encoding in the tick, 3 joints", "cycles", fmt="{:,.0f}"),
     "avr_telemetry_frame_j5": Spec("Telemetry frame encoding in the tick, 5 joints", "cycles", fmt="{:,.0f}"),
     "avr_fd_floor_per_joint": Spec("Floor: exact int64 forward differences of position + velocity, one joint",
@@ -132,9 +136,25 @@ def run_group(ctx: dict) -> dict[str, Result]:
                 note += "; WARNING: the board refused a benchmark segment, so the move was shorter"
             res[f"avr_tick_j{joints}_{key}"] = Result(c, note, baseline=f"{base}; paper: 20 Hz loop", detail=r)
         res[f"avr_tick_dry_j{joints}"] = _dry_tick(cycles, core, out, joints, hz)
+        res[f"avr_yield_stretch_j{joints}"] = _yield_stretch(cycles, core, out, joints)
         res[f"avr_telemetry_frame_j{joints}"] = frame = _frame_cost(cycles, core, out, joints)
         res[f"avr_tick_bound_j{joints}"] = _bound(joints, res["avr_fd_floor_per_joint"], frame)
     return res
+
+
+def _yield_stretch(cycles: Path, core: list[str], out: Path, joints: int) -> Result:
+    """The benchmark's host segments appended with the marks around the stretches between the core's
+    yields (where the board runs a due tick): under one 1 kHz period, no tick waits a period for a SEGMENT."""
+    try:
+        r = _tick_variant(cycles, core, out / f"tick{joints}_yields.elf", joints, ["-DBENCH_YIELDS"],
+                          f"the {joints}-joint yield benchmark")
+    except RuntimeError as e:
+        return Result(None, _why(e))
+    if r["refused"]:
+        return Result(None, "not measured: the board refused a benchmark segment", detail=r)
+    return Result(r["tick"]["worst"], f"tick_bench.c with BENCH_YIELDS: {r['ticks']} stretches over the "
+                  f"benchmark's segments (validation, continuity check, conversion), median {r['tick']['median']:,}; "
+                  f"target: one period of a 1 kHz tick", detail=r)
 
 
 def _frame_cost(cycles: Path, core: list[str], out: Path, joints: int) -> Result:

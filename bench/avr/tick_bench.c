@@ -23,7 +23,20 @@ uint16_t persist_read(uint8_t *blob, uint16_t max) { (void)blob; (void)max; retu
 #define BENCH_SEGMENTS 4
 #endif
 /* -DBENCH_TELEMETRY=0 / 1: no telemetry, or a frame every tick (default: the
- * board's default rate); the difference of the two is a frame's cost */
+ * board's default rate); the difference of the two is a frame's cost.
+ * -DBENCH_YIELDS: the marks frame the stretches between the core's yields
+ * while each segment is checked and queued, not the ticks. */
+#ifdef BENCH_YIELDS
+#include "yield.h"
+#define TICK_MARK 0
+static void stretch_ends(void)
+{
+    GPIOR0 = 2;
+    GPIOR0 = 1;
+}
+#else
+#define TICK_MARK 1
+#endif
 
 static core_inputs_t in;
 static core_outputs_t out;
@@ -78,12 +91,20 @@ int main(void)
             v[j] = v1;
         }
         uint8_t bad;
+#ifdef BENCH_YIELDS
+        core_set_yield(stretch_ends);
+        GPIOR0 = 1;
+#endif
         if (planner_append(&seg, &bad) != 0)
             GPIOR1 = 0xEE;          /* the harness reports a refused segment */
+#ifdef BENCH_YIELDS
+        GPIOR0 = 2;
+        core_set_yield(0);
+#endif
     }
     planner_start();
     for (int i = 0; i < 1200 && planner_mode() != PLAN_IDLE; i++)
-        tick(&now, 1);
+        tick(&now, TICK_MARK);
     if (core_state.state == ARM_FAULT || core_state.faults) GPIOR1 = 0xEF;
     GPIOR0 = 0xFF;
     for (;;) {}
