@@ -324,22 +324,32 @@ def test_five_joint_build_drives_its_extra_slots():
         assert np.all(np.abs(truth - target) < 1 * DEG), np.degrees(truth - target)
 
 
-def test_commands_do_not_stall_the_control_tick(board, arm):
-    """A board move (analytic check) and host segments (whole-segment check,
-    which yields to due ticks between spans) leave no tick missed."""
-    over0 = arm.next_telemetry(WALL)["overruns"]
-    q0 = np.round(np.array(arm.next_telemetry(WALL)["q_ref"]) / DEG) * DEG
-    arm.move((q0 + np.array([1.0, 0.5, 1.0]) * DEG).tolist(), duration=0)
-    idle_after_motion(arm)
-    p0 = Exo3().fk(q0 + np.array([1.0, 0.5, 1.0]) * DEG)
-    plan = plan_reach(p0, p0 + np.array([0.006, 0.008, 0.0]))
-    assert len(plan.segments) >= 2
-    drain(arm)
-    assert arm.send_plan(plan) == len(plan.segments)
-    last = idle_after_motion(arm)[-1]
-    assert last["faults"] == 0
-    assert last["overruns"] == over0, f"{last['overruns'] - over0} ticks missed"
-    assert board.stats()["tick_interval_cycles"]["max"] < 1.5 * 16e6 / arm.info()["tick_hz"]
+def test_commands_do_not_stall_the_control_tick():
+    """A board move (analytic check), host segments (whole-segment check,
+    which yields to due ticks at every step) and parameter changes (derived
+    in core_rx, which yields between joints: in one piece, ~38k cycles, a tick
+    waited up to half a period) leave no tick missed or late. Its own
+    simulator: the harness's interval statistics cover the whole run."""
+    with avrsim.start(speed=0, seed=7) as board, Link(board.port, heartbeat=0.04) as arm:
+        arm.wait_telemetry(lambda t: t["state"] == IDLE, WALL)
+        q0 = np.radians([-20.0, 30.0, 60.0])      # away from the limits the arm boots at
+        arm.move(q0.tolist(), duration=0)
+        idle_after_motion(arm, sim_s=60.0)
+        over0 = arm.next_telemetry(WALL)["overruns"]
+        arm.move((q0 + np.array([1.0, 0.5, 1.0]) * DEG).tolist(), duration=0)
+        idle_after_motion(arm)
+        p0 = Exo3().fk(q0 + np.array([1.0, 0.5, 1.0]) * DEG)
+        plan = plan_reach(p0, p0 + np.array([0.006, 0.008, 0.0]))
+        assert len(plan.segments) >= 2
+        drain(arm)
+        assert arm.send_plan(plan) == len(plan.segments)
+        last = idle_after_motion(arm)[-1]
+        assert last["faults"] == 0
+        for i in range(30):        # live parameter changes at whatever phase of the period they land
+            arm.param_set("telemetry_hz", 50 if i % 2 else 100)
+            time.sleep(0.011)
+        assert arm.next_telemetry(WALL)["overruns"] == over0, "ticks missed"
+        assert board.stats()["tick_interval_cycles"]["max"] < 1.25 * 16e6 / arm.info()["tick_hz"]
 
 
 def test_a_1khz_tick_streams_segments_on_time():

@@ -15,6 +15,7 @@
 #include "planner.h"
 #include "safety.h"
 #include "settings.h"
+#include "yield.h"
 
 core_state_t core_state;
 static avg_filter_t enc_filter[CORE_JOINTS];
@@ -137,8 +138,11 @@ void core_rx(const uint8_t *data, size_t len, uint32_t now_us)
     for (size_t i = 0; i < len; i++)
         comms_rx_byte(data[i], now_us);
     /* a parameter these frames set is derived here, between ticks, not in the
-     * next tick (38.6k cycles for 3 joints, 64.0k for 5: simavr, measured) */
+     * next tick (38.6k cycles for 3 joints, 64.0k for 5: simavr, measured),
+     * letting a due tick run between joints */
+    yield_allow(1);
     core_config_derive();
+    yield_allow(-1);
 }
 
 size_t core_tx(uint8_t *buf, size_t max)

@@ -7,6 +7,7 @@
 #include "protocol_gen.h"
 #include "safety.h"
 #include "settings.h"
+#include "yield.h"
 
 joint_fx_t joint_fx[CORE_JOINTS];
 settings_fx_t settings_fx;
@@ -54,6 +55,9 @@ static void __attribute__((noinline)) derive(void)
     s->cell_limit = scaled(settings.force_limit / REAL_ABS(settings.cell_scale), 0);
     s->force_code_k2 = fx_from_real(settings.cell_scale * (2 * PROTO_SCALE_TELEMETRY_FORCE));
     for (uint8_t j = 0; j < CORE_JOINTS; j++) {
+        /* a due tick may run between joints (core_rx allows it): each joint's
+         * fields are all old or all new, and one PARAM_SET changes one value */
+        core_yield();
         const joint_config_t *c = &joint_cfg[j];
         joint_fx_t *f = &joint_fx[j];
         for (uint8_t i = 0; i < sizeof same / sizeof same[0]; i++) {
