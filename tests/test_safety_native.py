@@ -359,8 +359,10 @@ def test_host_silence_stops_smoothly_then_holds(tmp_path, kind):
             run.moving_until(T_FAULT)
             bound = timeout_ms * 1e-3 + run.tick_us * 1e-6
             ev = run.fault_reported(F["HOST_SILENT"], None, T_FAULT, bound)
-            # the last heartbeat came at most a heartbeat period (150 ms simulated) before
-            assert run.latency > timeout_ms * 1e-3 - 0.2, run.latency
+            # the last heartbeat came at most 4/3 of a heartbeat period (150 ms simulated:
+            # the beat loop wakes every third) before, plus the host's scheduling on a busy
+            # machine (a CI run saw 205 ms); not raised early is ev["value"] below
+            assert run.latency > timeout_ms * 1e-3 - 0.35, run.latency
             assert ev["bound"] == timeout_ms and ev["value"] > timeout_ms
             t_rest = smooth_stop_checks(run, 0, run.fault_t, stop_time)
             held = run.stays_stopped(t_rest + SETTLE, t_ok - 0.05, bit=F["HOST_SILENT"], stop_t=t_rest)
