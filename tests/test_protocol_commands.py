@@ -235,9 +235,9 @@ def test_param_refusals(ready):
 def test_tick_hz_stops_at_what_the_board_sustains(joints, fastest):
     """tick_hz is refused above CORE_TICK_HZ_MAX (5 joints at 1 kHz would need all of the AVR's
     CPU, bench/link.py); at the bound it is taken and derived."""
-    m5 = load_core(joints=joints)
-    m5.lib.persist_ram_erase()
-    b = Board(m5, joints=joints)
+    core = load_core(joints=joints)
+    core.lib.persist_ram_erase()
+    b = Board(core, joints=joints)
     b.hello()
     pid = {n: p["id"] for n, p in P.PARAMS.items()}
     if fastest < 1000:
