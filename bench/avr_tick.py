@@ -27,9 +27,9 @@ FIGURES = {
                             "cycles", fmt="{:,.0f}"),
     "avr_horner_float_per_joint": Spec("Baseline: float Horner position + velocity, one joint, median",
                                        "cycles", target_text="baseline", fmt="{:,.0f}"),
-    "avr_yield_stretch_j3": Spec("Longest stretch between yields while a segment is checked and queued, 3 joints",
+    "avr_yield_stretch_j3": Spec("Longest stretch between yields while a move or a segment is checked and queued, 3 joints",
                                  "cycles", ("<", 16000), fmt="{:,.0f}"),
-    "avr_yield_stretch_j5": Spec("Longest stretch between yields while a segment is checked and queued, 5 joints",
+    "avr_yield_stretch_j5": Spec("Longest stretch between yields while a move or a segment is checked and queued, 5 joints",
                                  "cycles", ("<", 16000), fmt="{:,.0f}"),
     "avr_telemetry_frame_j3": Spec("Telemetry frame encoding in the tick, 3 joints", "cycles", fmt="{:,.0f}"),
     "avr_telemetry_frame_j5": Spec("Telemetry frame encoding in the tick, 5 joints", "cycles", fmt="{:,.0f}"),
@@ -143,17 +143,19 @@ def run_group(ctx: dict) -> dict[str, Result]:
 
 
 def _yield_stretch(cycles: Path, core: list[str], out: Path, joints: int) -> Result:
-    """The benchmark's host segments appended with the marks around the stretches between the core's
-    yields (where the board runs a due tick): under one 1 kHz period, no tick waits a period for a SEGMENT."""
+    """A board move from rest, then the benchmark's host segments, with the marks around the stretches
+    between the core's yields (where the board runs a due tick): under one 1 kHz period, no tick waits a
+    period for a MOVE or a SEGMENT."""
     try:
         r = _tick_variant(cycles, core, out / f"tick{joints}_yields.elf", joints, ["-DBENCH_YIELDS"],
                           f"the {joints}-joint yield benchmark")
     except RuntimeError as e:
         return Result(None, _why(e))
     if r["refused"]:
-        return Result(None, "not measured: the board refused a benchmark segment", detail=r)
-    return Result(r["tick"]["worst"], f"tick_bench.c with BENCH_YIELDS: {r['ticks']} stretches over the "
-                  f"benchmark's segments (validation, continuity check, conversion), median {r['tick']['median']:,}; "
+        return Result(None, "not measured: the board refused the benchmark move or a segment", detail=r)
+    return Result(r["tick"]["worst"], f"tick_bench.c with BENCH_YIELDS: {r['ticks']} stretches over a move "
+                  f"from rest (build, conversion) and the benchmark's segments (validation, continuity check, "
+                  f"conversion), median {r['tick']['median']:,}; "
                   f"target: one period of a 1 kHz tick", detail=r)
 
 

@@ -237,6 +237,51 @@ def test_queue_dropped_during_validation_refuses_the_segment(m):
     assert p.append(5, coeffs) == (ST_OK, 0xFF)       # the same segment, no fault: queued
 
 
+def test_move_from_rest_runs_due_ticks_while_it_is_converted(m):
+    """A MOVE from rest converts its quintic with due ticks run between joints
+    (in one piece, ~8k cycles a joint, it made a board tick a third of a
+    200 Hz period late): those ticks hold the arm where it rests, and the move
+    then runs the minimum-jerk profile from there."""
+    p = Planner(m)
+    q0 = p.state()[0]
+    target, T = q0 + [0.02, 0.01, 0.015], 1.0
+    during = []
+    cb = _yielding(p, lambda: during.append(p.step()))
+    try:
+        assert p.move(target, T) == ST_OK
+    finally:
+        p.lib.core_set_yield(p.ffi.NULL)
+    del cb
+    assert len(during) >= N
+    for q, v in during:
+        np.testing.assert_allclose(q[0], q0, atol=Q_TOL)
+        assert not v.any()
+    qs, vs = p.run_until_idle()
+    assert len(qs) == pytest.approx(T / DT, abs=2)
+    assert_piecewise(p, qs, vs, [(T, [hermite5_ref(q0[j], 0, 0, target[j], 0, 0, T) for j in range(N)])])
+
+
+def test_fault_while_a_move_is_converted_refuses_it(m):
+    """A fault in a tick run inside a MOVE's conversion (from rest) drops the
+    plan: the move is refused as BAD_STATE and the arm stays at rest."""
+    p = Planner(m)
+    q0 = p.state()[0]
+    calls = []
+
+    def fault():
+        if not calls:
+            p.lib.planner_abort()
+        calls.append(1)
+    cb = _yielding(p, fault)
+    try:
+        assert p.move(q0 + 0.01, 1.0) == ST_BAD_STATE
+    finally:
+        p.lib.core_set_yield(p.ffi.NULL)
+    del cb
+    assert calls and p.lib.planner_mode() == IDLE and p.lib.planner_depth() == 0
+    assert p.move(q0 + 0.01, 1.0) == ST_OK           # the same move, no fault: it runs
+
+
 def test_discontinuous_segment_refused(m):
     p = Planner(m)
     q0 = p.state()[0]

@@ -238,8 +238,11 @@ def test_send_plan_streams_more_segments_than_the_queue_holds():
         h = sim.start(speed=4.0)
     except sim.SimError as e:
         pytest.skip(f"native simulator unavailable: {e}")
-    # 4x faster than real time: heartbeats often enough for the 0.5 s (simulated) host timeout
+    # 4x faster than real time, where the 0.5 s (simulated) host timeout is 125 ms of the
+    # host's: a busy machine starved the heartbeat that long (HOST_SILENT in CI). Silence
+    # is not what this test is about, so it allows 2 s.
     with h, L.Link(h.port, heartbeat=0.03) as link:
+        link.param_set("host_timeout_ms", 2000)
         tel = link.wait_telemetry(lambda t: t["state"] == 1, 5.0)
         lost0 = link.lost_frames
         q0 = np.array(tel["q_ref"])

@@ -25,7 +25,8 @@ uint16_t persist_read(uint8_t *blob, uint16_t max) { (void)blob; (void)max; retu
 /* -DBENCH_TELEMETRY=0 / 1: no telemetry, or a frame every tick (default: the
  * board's default rate); the difference of the two is a frame's cost.
  * -DBENCH_YIELDS: the marks frame the stretches between the core's yields
- * while each segment is checked and queued, not the ticks. */
+ * while a board move from rest and each segment are checked and queued,
+ * not the ticks. */
 #ifdef BENCH_YIELDS
 #include "yield.h"
 #define TICK_MARK 0
@@ -76,6 +77,21 @@ int main(void)
     safety_hello();
     for (int i = 0; i < 20; i++)
         tick(&now, 0);
+#ifdef BENCH_YIELDS
+    /* first a board move from rest, whose conversion yields too */
+    real_t goal[CORE_JOINTS];
+    uint8_t bad_move;
+    for (uint8_t j = 0; j < CORE_JOINTS; j++)
+        goal[j] = mid[j] + 0.01f;
+    core_set_yield(stretch_ends);
+    GPIOR0 = 1;
+    if (planner_move_to(goal, 0, &bad_move) != 0)
+        GPIOR1 = 0xEE;
+    GPIOR0 = 2;
+    core_set_yield(0);
+    for (int i = 0; i < 1200 && planner_mode() != PLAN_IDLE; i++)
+        tick(&now, 0);
+#endif
     /* four host segments through via points with nonzero velocity, then rest;
      * with -DBENCH_SEGMENTS=3 the stream runs dry while moving, and the tick
      * where the board builds its smooth stop is the worst */

@@ -344,8 +344,10 @@ static void build_from(const real_t q0[], const real_t v0[], const real_t a0[], 
                        real_t duration)
 {
     scratch.duration = duration;
-    for (uint8_t j = 0; j < CORE_JOINTS; j++)
+    for (uint8_t j = 0; j < CORE_JOINTS; j++) {
+        core_yield();   /* only where the caller allows it (a MOVE) */
         quintic_from_boundary(q0[j], v0 ? v0[j] : 0, a0 ? a0[j] : 0, q1[j], 0, 0, duration, scratch.c[j]);
+    }
 }
 
 static void build_move(const real_t q1[], real_t duration, const real_t v0[], const real_t a0[])
@@ -353,15 +355,25 @@ static void build_move(const real_t q1[], real_t duration, const real_t v0[], co
     build_from(ref_q, v0, a0, q1, duration);
 }
 
-/* Make scratch the only segment and run it. */
-static void run_scratch(uint8_t new_mode)
+/* Make d (converted, with its end state) the only segment and run it. */
+static void run_slot(const slot_t *d, const end_state_t *end, uint8_t new_mode)
 {
     epoch++;
     head = 0;
     count = 1;
-    store(0, &scratch);
+    queue[0] = *d;
+    set_tail(end);
     seg_us = 0;
     mode = new_mode;
+}
+
+/* Make scratch the only segment and run it, converted in one piece. */
+static void run_scratch(uint8_t new_mode)
+{
+    slot_t d;
+    end_state_t end;
+    convert(&d, &end, &scratch, 1, 0);
+    run_slot(&d, &end, new_mode);
 }
 
 /* The per-tick evaluation skips the acceleration; compute it when a plan needs it. */
@@ -420,11 +432,24 @@ uint8_t planner_move_to(const real_t q[CORE_JOINTS], real_t duration, uint8_t *b
     }
     if (!(duration == duration) || duration > 1e30f || duration < -1e30f)
         return ST_NOT_FINITE;
+    slot_t d;
+    end_state_t end;
     current_va(v0, a0);
     int at_rest = 1;
     for (uint8_t j = 0; j < CORE_JOINTS; j++)
         if (v0[j] != 0 || a0[j] != 0)
             at_rest = 0;
+    /* The whole-segment check of a move from a moving state is slow, so due
+     * ticks run meanwhile (yield.h) and the old motion goes on. The new
+     * segment then starts that many ticks in, where it still matches the
+     * reference; if the motion changed course meanwhile (fault, stop, segment
+     * end) the move is refused. From rest, building and converting the move
+     * yield too: in one piece they took 28k cycles for 3 joints (44k for 5),
+     * a tick waited up to a third of a 200 Hz period. */
+    const uint32_t steps0 = steps;
+    const uint8_t epoch0 = epoch, head0 = head, mode0 = mode, count0 = count;
+    uint8_t st = ST_OK;
+    yield_allow(1);
     if (at_rest) {
         /* Rest to rest the minimum-jerk profile is monotone between the two
          * (in-limit) ends and peaks at 1.875 D / T: the check is exact and
@@ -434,26 +459,14 @@ uint8_t planner_move_to(const real_t q[CORE_JOINTS], real_t duration, uint8_t *b
         real_t t = duration;
         if (duration <= 0)
             t = need > MIN_MOVE_TIME ? need * (1 + 1e-6f) : MIN_MOVE_TIME;
-        else if (need > duration * (1 + 1e-6f)) {
+        if (need > t * (1 + 1e-6f)) {
             if (bad_joint) *bad_joint = slowest;
-            return ST_SPEED;
-        }
-        if (!(t * 1e6f >= (real_t)tick_us) || t > PLANNER_MAX_DURATION)
-            return ST_BAD_DURATION;
-        build_move(q, t, v0, a0);
-        done_flag = 0;
-        run_scratch(PLAN_RUNNING);
-        return ST_OK;
-    }
-    /* Moving: the whole-segment check is slow, so due ticks run meanwhile
-     * (yield.h) and the old motion goes on. The new segment then starts that
-     * many ticks in, where it still matches the reference; if the motion
-     * changed course meanwhile (fault, stop, segment end) the move is refused. */
-    const uint32_t steps0 = steps;
-    const uint8_t head0 = head, mode0 = mode, count0 = count;
-    uint8_t st = ST_OK;
-    yield_allow(1);
-    if (duration > 0) {
+            st = ST_SPEED;
+        } else if (!(t * 1e6f >= (real_t)tick_us) || t > PLANNER_MAX_DURATION)
+            st = ST_BAD_DURATION;
+        else
+            build_move(q, t, v0, a0);
+    } else if (duration > 0) {
         build_move(q, duration, v0, a0);
         st = check(&scratch, bad_joint);
     } else {
@@ -487,9 +500,11 @@ uint8_t planner_move_to(const real_t q[CORE_JOINTS], real_t duration, uint8_t *b
                 *bad_joint = joint_t0;
         }
     }
+    if (st == ST_OK)
+        convert(&d, &end, &scratch, 1, 1);
     yield_allow(-1);
     floats_sync();   /* ticks may have run meanwhile */
-    if (mode != mode0 || head != head0 || count != count0)
+    if (epoch != epoch0 || mode != mode0 || head != head0 || count != count0)
         return ST_BAD_STATE;
     if ((st == ST_SPEED || st == ST_LIMIT) && duration <= 0)
         return stop_then_go(q);
@@ -508,7 +523,7 @@ uint8_t planner_move_to(const real_t q[CORE_JOINTS], real_t duration, uint8_t *b
         }
     }
     done_flag = 0;
-    run_scratch(PLAN_RUNNING);
+    run_slot(&d, &end, PLAN_RUNNING);
     seg_us = late_us;
     return ST_OK;
 }
