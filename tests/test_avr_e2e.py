@@ -302,7 +302,9 @@ def test_hung_loop_is_reset_by_the_watchdog_and_reported():
             except Exception:
                 pass
         assert info is not None and "WATCHDOG" in info["reset_causes"], info
-        assert b.state()["t"] - t_hang < 2.0          # 250 ms watchdog, then a fresh boot
+        # the 250 ms watchdog, counted from the hang in simulated time (how long the host's
+        # polling took in it depends on how fast the simulator runs on this machine)
+        assert 0.2 < b.stats()["reset_at"] - t_hang < 0.3
         tel = lk.wait_telemetry(lambda t: True, WALL)
         assert "WATCHDOG" in P.fault_names(tel["faults"])
 

@@ -64,9 +64,10 @@ def session(board, tmp_path: Path, tee: TeeSerial | None = None) -> Iterator[Run
             run.log.close()
 
 
-def start_move(run: Run, deg: list[float], lead: float = 0.4) -> float:
-    """Send a move and return the board time `lead` s into it (when to inject)."""
-    run.move_by(deg, at=0.0, before=float("inf"))
+def start_move(run: Run, deg: list[float], lead: float = 0.4, duration: float | None = None) -> float:
+    """Send a move (duration None: the shortest) and return the board time `lead` s into
+    it (when to inject)."""
+    run.move_by(deg, at=0.0, before=float("inf"), duration=duration)
     row = run.link.wait_telemetry(lambda t: t["state"] == MOVING, WALL)
     t_inject = row["t_us"] * 1e-6 + lead
     run.wait_board(t_inject)
@@ -111,7 +112,9 @@ def test_host_silence_on_the_board_stops_smoothly_then_holds(board, tmp_path):
         timeout_ms = run.arm.param("host_timeout_ms")
         stop_time = run.arm.param("stop_time")
         target = np.array(run.rows[-1]["q_ref"]) + np.array([10.0, 0.0, 0.0]) * DEG
-        start_move(run, [10.0, 0.0, 0.0], lead=0.3)
+        # long enough to be under way when the stop comes: the session scales the timeout
+        # with how fast the simulator runs, and the shortest move had ended by then
+        start_move(run, [10.0, 0.0, 0.0], lead=0.3, duration=0.3 + timeout_ms * 1e-3 + stop_time + 1.5)
         t_inj = board.fault("link:deaf")["t"]
         t_ok = t_inj + timeout_ms * 1e-3 + stop_time + SETTLE + 0.3
         run.wait_board(t_ok)

@@ -83,13 +83,15 @@ class Run:
             time.sleep(0.002)
 
     # -- motion
-    def move_by(self, deg: list[float], at: float = T_MOVE, before: float = T_FAULT) -> np.ndarray:
-        """Move by deg (per joint) from the current reference, sent at board time `at`;
-        the move must be under way before `before` or the test would prove nothing."""
+    def move_by(self, deg: list[float], at: float = T_MOVE, before: float = T_FAULT,
+                duration: float | None = None) -> np.ndarray:
+        """Move by deg (per joint) from the current reference, sent at board time `at`, in
+        duration s (None: the shortest); the move must be under way before `before` or the
+        test would prove nothing."""
         self.wait_board(at)
         q0 = np.array(self.rows[-1]["q_ref"])
         target = q0 + np.array(deg) * DEG
-        self.motion = self.arm.move(target, wait=False)
+        self.motion = self.arm.move(target, duration, wait=False)
         assert self.now() < before, (f"the host took until {self.now():.3f} s board time to send the move; "
                                      f"the fault at {before} s would not land in it (machine overloaded?)")
         return target

@@ -149,6 +149,7 @@ static void hist_json(FILE *f, const char *name, const hist_t *h)
 
 static hist_t h_core, h_tick, h_rx, h_tx, h_interval;
 static uint64_t resets;               /* chip resets after power-on (the watchdog's) */
+static double last_reset_s = -1;     /* simulated time of the last of them */
 static struct {
     uint64_t rx_bytes, tx_bytes, rx_dropped, tx_dropped, rx_lost_overflow, corrupted;
     uint64_t cell_readings[CORE_LOADCELLS], cell_errors, persist_writes, persist_cycles;
@@ -553,7 +554,8 @@ static void write_stats(FILE *f)
     fprintf(f, "],\"errors\":%llu},", (unsigned long long)st.cell_errors);
     fprintf(f, "\"persist\":{\"writes\":%llu,\"cycles\":%llu},", (unsigned long long)st.persist_writes,
             (unsigned long long)st.persist_cycles);
-    fprintf(f, "\"resets\":%llu,\"estop_latency_us\":%.1f}\n", (unsigned long long)resets, st.estop_latency_us);
+    fprintf(f, "\"resets\":%llu,\"reset_at\":%.6f,\"estop_latency_us\":%.1f}\n", (unsigned long long)resets,
+            last_reset_s, st.estop_latency_us);
 }
 
 static void write_state(FILE *f)
@@ -689,6 +691,7 @@ static void on_reset(struct avr_t *a)
 {
     if (chip_reset) chip_reset(a);
     resets++;
+    last_reset_s = sim_s();
     uart_xoff = 0;
     mark = BOARD_MARK_IDLE;
     t_last_tick = 0;
