@@ -282,6 +282,119 @@ def test_fault_while_a_move_is_converted_refuses_it(m):
     assert p.move(q0 + 0.01, 1.0) == ST_OK           # the same move, no fault: it runs
 
 
+LEAD = 20   # ticks: planner.c's REPLAN_LEAD_US (40 ms) at TICK_US
+
+
+def _first_move(p, ticks, by=0.01):
+    """A shortest move of `by` rad a joint from the middle, `ticks` into it."""
+    mid = p.state()[0]
+    assert p.move(mid + by, 0) == ST_OK
+    return mid, p.step(ticks)
+
+
+def test_move_back_mid_move_stops_then_goes_from_40ms_on(m):
+    """A MOVE back while at speed fits no single quintic: the board stops
+    smoothly, then goes from rest. The two are built and converted with due
+    ticks run meanwhile (in one piece, 114k cycles: at 1 kHz the arm latched
+    FAULT_OVERRUN), so the stop starts where the plan is 40 ms on: until then
+    the reference is the first move's, then it is continuous, safe, at the goal."""
+    p = Planner(m)
+    _, (untouched, _) = _first_move(p, 200)
+    untouched = np.vstack([untouched, p.run_until_idle()[0]])
+    p = Planner(m)
+    mid, (qs, vs) = _first_move(p, 200)
+    during, yields = [], []
+
+    def tick_every_third_yield():   # a tick is due only now and then (each one here is 2 ms)
+        yields.append(1)
+        if len(yields) % 3 == 0:
+            during.append(p.step())
+    cb = _yielding(p, tick_every_third_yield)
+    try:
+        assert p.move(mid - 0.01, 0) == ST_OK
+    finally:
+        p.lib.core_set_yield(p.ffi.NULL)
+    del cb
+    assert during and p.lib.planner_depth() == 3                   # the first move, the stop, the move back
+    lead = []
+    while p.lib.planner_depth() == 3:                                 # the first move goes on a while
+        lead.append(p.step())
+    assert 1 <= len(lead) <= LEAD
+    rest_q, rest_v = p.run_until_idle()
+    qs = np.vstack([qs] + [d[0] for d in during + lead] + [rest_q])
+    vs = np.vstack([vs] + [d[1] for d in during + lead] + [rest_v])
+    n = 200 + len(during) + len(lead)
+    np.testing.assert_allclose(qs[:n], untouched[:n], atol=Q_TOL)
+    assert_safe(p, qs)
+    assert np.abs(np.diff(vs, axis=0)).max() < 1e-3                   # no step in velocity
+    assert (np.diff(qs[:, 1]) < 0).any()                              # it came back
+    np.testing.assert_allclose(qs[-1], mid - 0.01, atol=Q_TOL)
+
+
+def test_stop_then_go_refused_when_the_plan_outran_its_start(m):
+    """Ticks in the yields carry the plan past the point the stop was built
+    to start from: the MOVE is refused as BAD_STATE and the first move goes
+    on unchanged, to its own goal."""
+    p = Planner(m)
+    _, (untouched, _) = _first_move(p, 2000, by=0.1)          # 8.3 s, at its peak speed
+    untouched = np.vstack([untouched, p.run_until_idle()[0]])
+    p = Planner(m)
+    mid, (qs, _) = _first_move(p, 2000, by=0.1)
+    during = []
+    cb = _yielding(p, lambda: during.append(p.step(4)[0]))
+    try:
+        assert p.move(mid - 0.01, 0) == ST_BAD_STATE
+    finally:
+        p.lib.core_set_yield(p.ffi.NULL)
+    del cb
+    assert 4 * len(during) > LEAD
+    assert p.lib.planner_depth() == 1
+    qs = np.vstack([qs] + during + [p.run_until_idle()[0]])
+    np.testing.assert_allclose(qs, untouched, atol=Q_TOL)
+
+
+@pytest.mark.parametrize("at, lead", [(180, LEAD), (186, 2 * LEAD)])
+def test_stop_then_go_from_inside_a_stream_of_short_segments(m, at, lead):
+    """A shortest move of 0.01 rad streamed as host segments, 20 ms each around
+    its peak speed, and a MOVE back `at` ticks in: the point 40 ms on lies
+    segments ahead; the stream runs to it, then the stop and the move back,
+    continuous, safe, to the goal. Where no stop fits there (at the peak,
+    still accelerating) the stop starts 80 ms on. (No ticks in the yields
+    here: a segment ending during the MOVE's checks refuses it, BAD_STATE.)"""
+    p = Planner(m)
+    q0 = p.state()[0]
+    D = 0.01
+    T = float(np.max(1.875 * D / p.vmax)) * (1 + 1e-6)
+    cuts = [0.0, 0.35] + [0.35 + 0.02 * k for k in range(1, p.lib.planner_capacity())]
+    pieces = [(b - a, [hermite5_ref(q0[j] + D * min_jerk(a / T), D / T * min_jerk(a / T, 1), D / T ** 2 * min_jerk(a / T, 2),
+                                    q0[j] + D * min_jerk(b / T), D / T * min_jerk(b / T, 1), D / T ** 2 * min_jerk(b / T, 2),
+                                    b - a) for j in range(N)])
+              for a, b in zip(cuts, cuts[1:])]
+    for piece in pieces:
+        assert p.append(*piece) == (ST_OK, 0xFF)
+    assert p.lib.planner_start() == ST_OK
+    qs, vs = p.step(at)
+    assert p.move(q0 - D, 0) == ST_OK
+    ahead = []
+    while p.lib.planner_depth() > 2:                                  # the stream goes on until the stop
+        ahead.append(p.step())
+    assert len(ahead) == lead
+    qs = np.vstack([qs] + [r[0] for r in ahead])
+    vs = np.vstack([vs] + [r[1] for r in ahead])
+    assert_piecewise(p, qs, vs, pieces)
+    rest_q, rest_v = p.run_until_idle()
+    qs, vs = np.vstack([qs, rest_q]), np.vstack([vs, rest_v])
+    assert_safe(p, qs)
+    # no step in velocity (a short stop brakes hard: 2 rad/s^2 at the peak, so the second difference)
+    assert np.abs(np.diff(vs, n=2, axis=0)).max() < 2.5e-3
+    np.testing.assert_allclose(qs[-1], q0 - D, atol=Q_TOL)
+
+
+def min_jerk(u, order=0):
+    """The minimum-jerk profile 10u^3 - 15u^4 + 6u^5 on [0, 1], or its derivative of that order."""
+    return [10 * u**3 - 15 * u**4 + 6 * u**5, 30 * u**2 - 60 * u**3 + 30 * u**4, 60 * u - 180 * u**2 + 120 * u**3][order]
+
+
 def test_discontinuous_segment_refused(m):
     p = Planner(m)
     q0 = p.state()[0]

@@ -35,6 +35,20 @@ static void stretch_ends(void)
     GPIOR0 = 2;
     GPIOR0 = 1;
 }
+
+static void marked_move(const real_t *from, real_t by)
+{
+    real_t goal[CORE_JOINTS];
+    uint8_t bad;
+    for (uint8_t j = 0; j < CORE_JOINTS; j++)
+        goal[j] = from[j] + by;
+    core_set_yield(stretch_ends);
+    GPIOR0 = 1;
+    if (planner_move_to(goal, 0, &bad) != 0)
+        GPIOR1 = 0xEE;
+    GPIOR0 = 2;
+    core_set_yield(0);
+}
 #else
 #define TICK_MARK 1
 #endif
@@ -78,17 +92,12 @@ int main(void)
     for (int i = 0; i < 20; i++)
         tick(&now, 0);
 #ifdef BENCH_YIELDS
-    /* first a board move from rest, whose conversion yields too */
-    real_t goal[CORE_JOINTS];
-    uint8_t bad_move;
-    for (uint8_t j = 0; j < CORE_JOINTS; j++)
-        goal[j] = mid[j] + 0.01f;
-    core_set_yield(stretch_ends);
-    GPIOR0 = 1;
-    if (planner_move_to(goal, 0, &bad_move) != 0)
-        GPIOR1 = 0xEE;
-    GPIOR0 = 2;
-    core_set_yield(0);
+    /* first board moves: one from rest, and halfway through it one back,
+     * which the board makes a stop and a move from rest */
+    marked_move(mid, 0.01f);
+    for (int i = 0; i < 1200 && core_q_ref(0) < mid[0] + 0.005f; i++)
+        tick(&now, 0);
+    marked_move(mid, -0.01f);
     for (int i = 0; i < 1200 && planner_mode() != PLAN_IDLE; i++)
         tick(&now, 0);
 #endif

@@ -17,6 +17,7 @@
 #include "yield.h"
 
 #define MIN_MOVE_TIME 0.05f    /* s: shortest move the board plans */
+#define REPLAN_LEAD_US 40000u  /* us: how far ahead a stop-then-go starts (stop_then_go) */
 #define REST_V 1e-6f           /* rad/s: below this an end state counts as rest */
 
 static uint8_t head, count;          /* running segment index, segments queued */
@@ -28,10 +29,16 @@ static uint8_t done_flag;
 static uint8_t epoch;                /* bumped when the queue is dropped or replaced (a segment
                                         validated meanwhile no longer belongs to it) */
 static segment_t scratch;            /* segment under construction (move, stop) */
-static real_t ref_q[CORE_JOINTS], ref_v[CORE_JOINTS], ref_a[CORE_JOINTS];
+typedef struct {
+    real_t q[CORE_JOINTS], v[CORE_JOINTS], a[CORE_JOINTS];
+} end_state_t;
+static end_state_t ref;              /* the reference state in floats (floats_sync) */
+/* End state of the segment queued last, the queue's tail: what a new host
+ * segment must start from, without converting the tail back. */
+static end_state_t tail;
 
 /* A queued segment as the tick evaluates it, made once when it is queued
- * (store): per joint the coefficients as mantissas m = c * 2^(28 - e) with
+ * (convert): per joint the coefficients as mantissas m = c * 2^(28 - e) with
  * 2^e > sum |c|, so no Horner sum (nor its derivative's, 5x) overflows;
  * position = p * 2^(e - 4) (fixed.h), velocity = p' * vk / 2^32 * 2^(vz + e).
  * An AVR float Horner step costs ~270 cycles; these ~100 (the position's,
@@ -50,31 +57,28 @@ typedef struct {
     uint8_t rest_end;          /* ends at rest (speed and acceleration) */
 } slot_t;
 static slot_t queue[CORE_QUEUE_LEN];
-/* End state of the segment stored last, the queue's tail (store): what a
- * new host segment must start from, without converting the tail back. */
-static real_t tail_q[CORE_JOINTS], tail_v[CORE_JOINTS], tail_a[CORE_JOINTS];
 static int32_t fx_q[CORE_JOINTS], fx_v[CORE_JOINTS];
-static uint8_t floats_stale;               /* the tick moved fx_q/fx_v on: ref_q/ref_v lag */
+static uint8_t floats_stale;               /* the tick moved fx_q/fx_v on: ref.q/ref.v lag */
 
-/* ref_q/ref_v (the slow paths' floats) from the tick's integers, when they lag. */
+/* ref.q/ref.v (the slow paths' floats) from the tick's integers, when they lag. */
 static void floats_sync(void)
 {
     if (!floats_stale)
         return;
     floats_stale = 0;
     for (uint8_t j = 0; j < CORE_JOINTS; j++) {
-        ref_q[j] = fx_to_real(fx_q[j]);
-        ref_v[j] = fx_to_real(fx_v[j]);
+        ref.q[j] = fx_to_real(fx_q[j]);
+        ref.v[j] = fx_to_real(fx_v[j]);
     }
 }
 
-/* The integers from ref_q/ref_v, after a slow path wrote them. */
+/* The integers from ref.q/ref.v, after a slow path wrote them. */
 static void fx_sync(void)
 {
     floats_stale = 0;
     for (uint8_t j = 0; j < CORE_JOINTS; j++) {
-        fx_q[j] = fx_from_real(ref_q[j]);
-        fx_v[j] = fx_from_real(ref_v[j]);
+        fx_q[j] = fx_from_real(ref.q[j]);
+        fx_v[j] = fx_from_real(ref.v[j]);
     }
 }
 
@@ -113,10 +117,6 @@ static void __attribute__((noinline)) time_base(slot_t *d, uint32_t us)
     d->tb = b;
     d->tk = q;
 }
-
-typedef struct {
-    real_t q[CORE_JOINTS], v[CORE_JOINTS], a[CORE_JOINTS];
-} end_state_t;
 
 /* s as the tick evaluates it (slot_t) and its end state, so the tick (and a
  * segment boundary in it) converts nothing. The board's own segments (moves,
@@ -158,24 +158,6 @@ static void convert(slot_t *d, end_state_t *end, const segment_t *s, uint8_t at_
         end->v[j] = v;
         end->a[j] = a;
     }
-}
-
-/* The queue's tail is now the segment whose end state this is. */
-static void set_tail(const end_state_t *end)
-{
-    for (uint8_t j = 0; j < CORE_JOINTS; j++) {
-        tail_q[j] = end->q[j];
-        tail_v[j] = end->v[j];
-        tail_a[j] = end->a[j];
-    }
-}
-
-/* Queue a board segment (move, stop) in slot: nothing yields meanwhile. */
-static void store(uint8_t slot, const segment_t *s)
-{
-    end_state_t end;
-    convert(&queue[slot], &end, s, 1, 0);
-    set_tail(&end);
 }
 
 /* The slow paths' floats of joint j in a queued segment. */
@@ -225,18 +207,12 @@ static uint8_t check(const segment_t *s, uint8_t *bad_joint)
     return ST_OK;
 }
 
-static void eval(const segment_t *s, real_t tau, real_t q[], real_t v[], real_t a[])
-{
-    for (uint8_t j = 0; j < CORE_JOINTS; j++)
-        quintic_eval(s->c[j], s->duration, tau, q ? &q[j] : 0, v ? &v[j] : 0, a ? &a[j] : 0);
-}
-
 static void rest_at(const real_t q[])
 {
     for (uint8_t j = 0; j < CORE_JOINTS; j++) {
-        ref_q[j] = q[j];
-        ref_v[j] = 0;
-        ref_a[j] = 0;
+        ref.q[j] = q[j];
+        ref.v[j] = 0;
+        ref.a[j] = 0;
     }
     fx_sync();
 }
@@ -251,28 +227,18 @@ void planner_init(const real_t q0[CORE_JOINTS], uint32_t period_us)
     rest_at(q0);
 }
 
-/* The end state of the queue's last segment (store kept it). */
-static void tail_end(real_t q[], real_t v[], real_t a[])
-{
-    for (uint8_t j = 0; j < CORE_JOINTS; j++) {
-        q[j] = tail_q[j];
-        v[j] = tail_v[j];
-        a[j] = tail_a[j];
-    }
-}
-
 /* The state the queue ends in: where a new host segment must start. */
-static void tail_state(real_t q[], real_t v[], real_t a[])
+static void tail_state(end_state_t *t)
 {
-    if (count == 0) {
-        for (uint8_t j = 0; j < CORE_JOINTS; j++) {
-            q[j] = ref_q[j];
-            v[j] = mode == PLAN_HOLDING ? 0 : ref_v[j];
-            a[j] = mode == PLAN_HOLDING ? 0 : ref_a[j];
-        }
+    if (count > 0) {
+        *t = tail;
         return;
     }
-    tail_end(q, v, a);
+    for (uint8_t j = 0; j < CORE_JOINTS; j++) {
+        t->q[j] = ref.q[j];
+        t->v[j] = mode == PLAN_HOLDING ? 0 : ref.v[j];
+        t->a[j] = mode == PLAN_HOLDING ? 0 : ref.a[j];
+    }
 }
 
 static int near(real_t x, real_t y, real_t tol)
@@ -298,15 +264,16 @@ uint8_t planner_append(const segment_t *s, uint8_t *bad_joint)
     const uint8_t epoch0 = epoch;
     yield_allow(1);
     uint8_t st = check(s, bad_joint);
-    real_t q[CORE_JOINTS], v[CORE_JOINTS], a[CORE_JOINTS], q0, v0, a0;
+    end_state_t t;
+    real_t q0, v0, a0;
     if (st == ST_OK) {
         floats_sync();   /* ticks may have run */
-        tail_state(q, v, a);
+        tail_state(&t);
         for (uint8_t j = 0; j < CORE_JOINTS && st == ST_OK; j++) {
             core_yield();
             quintic_eval(s->c[j], s->duration, 0, &q0, &v0, &a0);
-            if (!near(q0, q[j], PLANNER_CONT_TOL_Q) || !near(v0, v[j], PLANNER_CONT_TOL_V) ||
-                !near(a0, a[j], PLANNER_CONT_TOL_A)) {
+            if (!near(q0, t.q[j], PLANNER_CONT_TOL_Q) || !near(v0, t.v[j], PLANNER_CONT_TOL_V) ||
+                !near(a0, t.a[j], PLANNER_CONT_TOL_A)) {
                 if (bad_joint)
                     *bad_joint = j;
                 st = ST_DISCONTINUOUS;
@@ -325,7 +292,7 @@ uint8_t planner_append(const segment_t *s, uint8_t *bad_joint)
     if (count >= CORE_QUEUE_LEN)
         return ST_QUEUE_FULL;
     queue[(uint8_t)((head + count) % CORE_QUEUE_LEN)] = d;
-    set_tail(&end);
+    tail = end;
     count++;
     return ST_OK;
 }
@@ -352,7 +319,7 @@ static void build_from(const real_t q0[], const real_t v0[], const real_t a0[], 
 
 static void build_move(const real_t q1[], real_t duration, const real_t v0[], const real_t a0[])
 {
-    build_from(ref_q, v0, a0, q1, duration);
+    build_from(ref.q, v0, a0, q1, duration);
 }
 
 /* Make d (converted, with its end state) the only segment and run it. */
@@ -362,7 +329,7 @@ static void run_slot(const slot_t *d, const end_state_t *end, uint8_t new_mode)
     head = 0;
     count = 1;
     queue[0] = *d;
-    set_tail(end);
+    tail = *end;
     seg_us = 0;
     mode = new_mode;
 }
@@ -376,17 +343,25 @@ static void run_scratch(uint8_t new_mode)
     run_slot(&d, &end, new_mode);
 }
 
+/* The state of queued segment s at us into it, in the slow paths' floats.
+ * Where the caller allows it, due ticks run between joints (s and us are
+ * the caller's: a tick moves only the queue on). */
+static void slot_state(const slot_t *s, uint32_t us, real_t q[], real_t v[], real_t a[])
+{
+    real_t c[6];
+    for (uint8_t j = 0; j < CORE_JOINTS; j++) {
+        core_yield();
+        slot_coeffs(s, j, c);
+        quintic_eval(c, s->duration, (real_t)us * s->inv_us, &q[j], &v[j], &a[j]);
+    }
+}
+
 /* The per-tick evaluation skips the acceleration; compute it when a plan needs it. */
 static void refresh_accel(void)
 {
-    if ((mode == PLAN_RUNNING || mode == PLAN_STOPPING) && count > 0) {
-        const slot_t *s = &queue[head];
-        real_t c[6];
-        for (uint8_t j = 0; j < CORE_JOINTS; j++) {
-            slot_coeffs(s, j, c);
-            quintic_eval(c, s->duration, (real_t)seg_us * s->inv_us, 0, 0, &ref_a[j]);
-        }
-    }
+    real_t q[CORE_JOINTS], v[CORE_JOINTS];
+    if ((mode == PLAN_RUNNING || mode == PLAN_STOPPING) && count > 0)
+        slot_state(&queue[head], seg_us, q, v, ref.a);
 }
 
 static void current_va(real_t v[], real_t a[])
@@ -394,8 +369,8 @@ static void current_va(real_t v[], real_t a[])
     refresh_accel();
     for (uint8_t j = 0; j < CORE_JOINTS; j++) {
         int moving = mode == PLAN_RUNNING || mode == PLAN_STOPPING;
-        v[j] = moving ? ref_v[j] : 0;
-        a[j] = moving ? ref_a[j] : 0;
+        v[j] = moving ? ref.v[j] : 0;
+        a[j] = moving ? ref.a[j] : 0;
     }
 }
 
@@ -434,11 +409,6 @@ uint8_t planner_move_to(const real_t q[CORE_JOINTS], real_t duration, uint8_t *b
         return ST_NOT_FINITE;
     slot_t d;
     end_state_t end;
-    current_va(v0, a0);
-    int at_rest = 1;
-    for (uint8_t j = 0; j < CORE_JOINTS; j++)
-        if (v0[j] != 0 || a0[j] != 0)
-            at_rest = 0;
     /* The whole-segment check of a move from a moving state is slow, so due
      * ticks run meanwhile (yield.h) and the old motion goes on. The new
      * segment then starts that many ticks in, where it still matches the
@@ -450,12 +420,17 @@ uint8_t planner_move_to(const real_t q[CORE_JOINTS], real_t duration, uint8_t *b
     const uint8_t epoch0 = epoch, head0 = head, mode0 = mode, count0 = count;
     uint8_t st = ST_OK;
     yield_allow(1);
+    current_va(v0, a0);
+    int at_rest = 1;
+    for (uint8_t j = 0; j < CORE_JOINTS; j++)
+        if (v0[j] != 0 || a0[j] != 0)
+            at_rest = 0;
     if (at_rest) {
         /* Rest to rest the minimum-jerk profile is monotone between the two
          * (in-limit) ends and peaks at 1.875 D / T: the check is exact and
          * cheap. Shortest duration: the slowest joint at its maximum speed. */
         uint8_t slowest = 0;
-        const real_t need = rest_to_rest_time(ref_q, q, &slowest);
+        const real_t need = rest_to_rest_time(ref.q, q, &slowest);
         real_t t = duration;
         if (duration <= 0)
             t = need > MIN_MOVE_TIME ? need * (1 + 1e-6f) : MIN_MOVE_TIME;
@@ -476,7 +451,7 @@ uint8_t planner_move_to(const real_t q[CORE_JOINTS], real_t duration, uint8_t *b
          * ladder around t0, shortest first; failing all, stop first and go from
          * rest (below), or report the verdict at t0. */
         uint8_t slowest = 0;
-        real_t t0 = rest_to_rest_time(ref_q, q, &slowest);
+        real_t t0 = rest_to_rest_time(ref.q, q, &slowest);
         if (t0 < MIN_MOVE_TIME)
             t0 = MIN_MOVE_TIME;
         uint8_t at_t0 = ST_SPEED, joint_t0 = 0, seen_t0 = 0;
@@ -518,7 +493,7 @@ uint8_t planner_move_to(const real_t q[CORE_JOINTS], real_t duration, uint8_t *b
         for (uint8_t j = 0; j < CORE_JOINTS; j++) {
             real_t qn, vn;
             quintic_eval(scratch.c[j], scratch.duration, tau, &qn, &vn, 0);
-            if (!near(qn, ref_q[j], PLANNER_CONT_TOL_Q) || !near(vn, ref_v[j], PLANNER_CONT_TOL_V))
+            if (!near(qn, ref.q[j], PLANNER_CONT_TOL_Q) || !near(vn, ref.v[j], PLANNER_CONT_TOL_V))
                 return duration <= 0 ? stop_then_go(q) : ST_BAD_STATE;
         }
     }
@@ -535,19 +510,18 @@ void planner_abort(void)
     head = count = 0;
     seg_us = 0;
     mode = PLAN_IDLE;
-    rest_at(ref_q);
+    rest_at(ref.q);
 }
 
-/* Build in scratch the smooth stop from the current reference state.
+/* Build in scratch the smooth stop from the state (q0, v0, a0).
  * It follows q(s) = q0 + V0 (s - s^3 + s^4/2) + A0 (s^2/2 - 2s^3/3 + s^4/4)
  * (normalised V0 = v0 T, A0 = a0 T^2): the quintic from (q0, v0, a0) to rest
  * at q0 + V0/2 + A0/12. Both terms are monotone in s, with speeds
  * V0 (1-s)^2 (1+2s) and A0 s (1-s)^2 <= 4/27 A0, so the whole-segment check
  * is exact and cheap (a stop must not stall the loop). Near a limit, shorter
  * stops travel less. Returns 0 when none fits. */
-static uint8_t build_stop(void)
+static uint8_t build_stop(const real_t q0[], const real_t v0[], const real_t a0[])
 {
-    refresh_accel();
     real_t t = settings.stop_time > 0.01f ? settings.stop_time : 0.01f;
     for (int i = 0; i < 6; i++, t *= 0.5f) {
         if (t * 1e6f < (real_t)tick_us)
@@ -555,17 +529,18 @@ static uint8_t build_stop(void)
         uint8_t ok = 1;
         real_t q1[CORE_JOINTS];
         for (uint8_t j = 0; j < CORE_JOINTS; j++) {
+            core_yield();   /* only where the caller allows it (a MOVE) */
             const joint_config_t *c = &joint_cfg[j];
-            const real_t dv = ref_v[j] * t / 2, da = ref_a[j] * t * t / 12;
-            const real_t lo = ref_q[j] + (dv < 0 ? dv : 0) + (da < 0 ? da : 0);
-            const real_t hi = ref_q[j] + (dv > 0 ? dv : 0) + (da > 0 ? da : 0);
-            const real_t vpk = REAL_ABS(ref_v[j]) + REAL_ABS(ref_a[j]) * t * (4.0f / 27.0f);
+            const real_t dv = v0[j] * t / 2, da = a0[j] * t * t / 12;
+            const real_t lo = q0[j] + (dv < 0 ? dv : 0) + (da < 0 ? da : 0);
+            const real_t hi = q0[j] + (dv > 0 ? dv : 0) + (da > 0 ? da : 0);
+            const real_t vpk = REAL_ABS(v0[j]) + REAL_ABS(a0[j]) * t * (4.0f / 27.0f);
             if (lo < c->q_min || hi > c->q_max || vpk > c->v_max * 1.00001f)
                 ok = 0;
-            q1[j] = ref_q[j] + dv + da;
+            q1[j] = q0[j] + dv + da;
         }
         if (ok) {
-            build_move(q1, t, ref_v, ref_a);
+            build_from(q0, v0, a0, q1, t);
             return 1;
         }
     }
@@ -580,7 +555,8 @@ void planner_stop(void)
         planner_abort();
         return;
     }
-    if (build_stop())
+    refresh_accel();
+    if (build_stop(ref.q, ref.v, ref.a))
         run_scratch(PLAN_STOPPING);
     else
         planner_abort();   /* failing all, freeze */
@@ -588,21 +564,61 @@ void planner_stop(void)
 
 /* A new target no single quintic reaches within the speed limits from the
  * current (moving, accelerating) state: stop smoothly, then minimum jerk from
- * rest. Both checks are analytic, so nothing here waits on a tick. */
+ * rest. Building and converting both take up to ~7 ms of the CPU, so due
+ * ticks run meanwhile and the plan goes on: the stop starts where the plan
+ * will be REPLAN_LEAD_US from now (the segment running then ends there, what
+ * follows is dropped), or twice that where no stop fits (at the peak of a
+ * move at full speed, still accelerating). Refused (BAD_STATE) if the plan
+ * reached that point or changed course first. Both checks are analytic. */
 static uint8_t stop_then_go(const real_t q[CORE_JOINTS])
 {
-    if (!build_stop())
-        return ST_SPEED;
-    real_t end[CORE_JOINTS];
-    uint8_t slowest = 0;
-    eval(&scratch, 1, end, 0, 0);
-    run_scratch(PLAN_RUNNING);
-    real_t t = rest_to_rest_time(end, q, &slowest);
-    if (t < MIN_MOVE_TIME)
-        t = MIN_MOVE_TIME;
-    build_from(end, 0, 0, q, t * (1 + 1e-6f));
-    store(1, &scratch);
-    count = 2;
+    const uint8_t epoch0 = epoch, mode0 = mode;
+    uint8_t k, fits, st = ST_OK;
+    uint32_t us, lead = REPLAN_LEAD_US;
+    slot_t d[2];
+    end_state_t end;
+    real_t q0[CORE_JOINTS], v0[CORE_JOINTS], a0[CORE_JOINTS];
+    yield_allow(1);
+    do {
+        k = head;
+        us = seg_us + lead;
+        for (uint8_t ahead = 1; us > queue[k].dur_us && ahead < count; ahead++) {
+            us -= queue[k].dur_us;
+            k = (uint8_t)((k + 1) % CORE_QUEUE_LEN);
+        }
+        if (us > queue[k].dur_us)
+            us = queue[k].dur_us;   /* the plan ends sooner: from its end */
+        slot_state(&queue[k], us, q0, v0, a0);
+        fits = build_stop(q0, v0, a0);
+        lead *= 2;
+    } while (!fits && lead <= 2 * REPLAN_LEAD_US);
+    if (!fits)
+        st = ST_SPEED;
+    else {
+        convert(&d[0], &end, &scratch, 1, 1);
+        uint8_t slowest = 0;
+        real_t t = rest_to_rest_time(end.q, q, &slowest);
+        if (t < MIN_MOVE_TIME)
+            t = MIN_MOVE_TIME;
+        build_from(end.q, 0, 0, q, t * (1 + 1e-6f));
+        convert(&d[1], &end, &scratch, 1, 1);
+    }
+    yield_allow(-1);
+    floats_sync();
+    if (st != ST_OK)
+        return st;
+    /* k still queued, at the same place (no segment was appended meanwhile) */
+    const uint8_t now_ahead = (uint8_t)((k + CORE_QUEUE_LEN - head) % CORE_QUEUE_LEN);
+    if (epoch != epoch0 || mode != mode0 || now_ahead >= count || (now_ahead == 0 && seg_us >= us) ||
+        now_ahead + 3 > CORE_QUEUE_LEN)
+        return ST_BAD_STATE;
+    queue[k].dur_us = us;
+    count = (uint8_t)(now_ahead + 3);
+    queue[(uint8_t)((k + 1) % CORE_QUEUE_LEN)] = d[0];
+    queue[(uint8_t)((k + 2) % CORE_QUEUE_LEN)] = d[1];
+    tail = end;
+    epoch++;
+    mode = PLAN_RUNNING;
     done_flag = 0;
     return ST_OK;
 }
@@ -613,8 +629,8 @@ void planner_hold(void)
     if (mode == PLAN_RUNNING || mode == PLAN_STOPPING) {
         mode = PLAN_HOLDING;
         for (uint8_t j = 0; j < CORE_JOINTS; j++) {
-            ref_v[j] = 0;
-            ref_a[j] = 0;
+            ref.v[j] = 0;
+            ref.a[j] = 0;
         }
         fx_sync();
     }
@@ -656,8 +672,8 @@ static void segment_finished(void)
                 q1 += s->m[j][k];
             fx_q[j] = shifted(q1, (int8_t)(s->e[j] - 4));
             fx_v[j] = 0;
-            ref_q[j] = fx_to_real(fx_q[j]);
-            ref_v[j] = ref_a[j] = 0;
+            ref.q[j] = fx_to_real(fx_q[j]);
+            ref.v[j] = ref.a[j] = 0;
         }
         floats_stale = 0;
         mode = PLAN_IDLE;
@@ -665,8 +681,8 @@ static void segment_finished(void)
         return;
     }
     /* the queue ran dry while moving: stop smoothly from the end state (the
-     * segment was the queue's tail, whose end store kept) */
-    tail_end(ref_q, ref_v, ref_a);
+     * segment was the queue's tail, whose end state tail kept) */
+    ref = tail;
     floats_stale = 0;
     mode = PLAN_RUNNING;   /* planner_stop needs a moving mode to build the stop */
     planner_stop();
@@ -702,9 +718,9 @@ void planner_state(real_t q[CORE_JOINTS], real_t v[CORE_JOINTS], real_t a[CORE_J
     if (a)
         refresh_accel();
     for (uint8_t j = 0; j < CORE_JOINTS; j++) {
-        if (q) q[j] = ref_q[j];
-        if (v) v[j] = ref_v[j];
-        if (a) a[j] = ref_a[j];
+        if (q) q[j] = ref.q[j];
+        if (v) v[j] = ref.v[j];
+        if (a) a[j] = ref.a[j];
     }
 }
 
