@@ -328,19 +328,20 @@ static void run_slot(const slot_t *d, const end_state_t *end, uint8_t new_mode)
     epoch++;
     head = 0;
     count = 1;
-    queue[0] = *d;
+    if (d != queue)
+        queue[0] = *d;
     tail = *end;
     seg_us = 0;
     mode = new_mode;
 }
 
-/* Make scratch the only segment and run it, converted in one piece. */
+/* Make scratch the only segment and run it, converted in one piece (in
+ * place: the tick's stops must be quick). */
 static void run_scratch(uint8_t new_mode)
 {
-    slot_t d;
     end_state_t end;
-    convert(&d, &end, &scratch, 1, 0);
-    run_slot(&d, &end, new_mode);
+    convert(queue, &end, &scratch, 1, 0);
+    run_slot(queue, &end, new_mode);
 }
 
 /* The state of queued segment s at us into it, in the slow paths' floats.
