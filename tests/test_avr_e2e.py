@@ -380,16 +380,17 @@ def test_a_1khz_tick_streams_segments_on_time():
 def test_a_1khz_tick_survives_a_move_back_at_speed():
     """At tick_hz 1000 a MOVE back while the arm moves at speed fits no single
     quintic: the board stops, then goes from rest. Built in one piece that took
-    114k cycles, 7 periods, and the arm latched FAULT_OVERRUN; now it is built
-    between due ticks and starts 40 ms on. (Telemetry at 50 Hz: this load
-    leaves some ticks late, and the window rule faults at over 20 in 200.)"""
+    114k cycles, 7 periods, and the arm latched FAULT_OVERRUN; built between
+    due ticks, the work still left ticks late (18 in 180 ticks, near the rule's
+    20 in 200): a tick taken late now makes the work wait for the next one."""
     with avrsim.start(speed=0) as b, Link(b.port, heartbeat=0.04) as lk:
         lk.wait_telemetry(lambda t: t["state"] == IDLE, WALL)
         lk.param_set("tick_hz", 1000)
-        lk.param_set("telemetry_hz", 50)
+        lk.param_set("telemetry_hz", 200)
         q0 = np.radians([-20.0, 30.0, 60.0])
         lk.move(q0.tolist(), duration=0)
         idle_after_motion(lk, sim_s=60.0)
+        over0 = lk.next_telemetry(WALL)["overruns"]
         lk.move((q0 + np.radians([8.0, 4.0, 8.0])).tolist(), duration=0)
         start = lk.wait_telemetry(lambda t: t["state"] == MOVING, WALL)
         lk.wait_telemetry(lambda t: t["t_us"] > start["t_us"] + 1e6, WALL)     # near its peak speed
@@ -397,6 +398,7 @@ def test_a_1khz_tick_survives_a_move_back_at_speed():
         lk.move(goal.tolist(), duration=0)
         rows = idle_after_motion(lk, sim_s=60.0)
         assert rows[-1]["faults"] == 0, P.fault_names(rows[-1]["faults"])
+        assert rows[-1]["overruns"] - over0 <= 2, f"{rows[-1]['overruns'] - over0} late ticks"
         assert np.abs(np.array(rows[-1]["q_ref"]) - goal).max() < 1e-3
         turned = [r for r in rows if r["state"] == MOVING]
         assert min(r["q_ref"][0] for r in turned) < q0[0] < max(r["q_ref"][0] for r in turned)

@@ -21,6 +21,8 @@ void board_tick_set_period(uint32_t period_us);
 uint8_t board_tick_take(void);
 /* A period has elapsed and not been taken yet (call with interrupts off to sleep safely). */
 uint8_t board_tick_due(void);
+/* More than a quarter of the current period has passed since it began. */
+uint8_t board_tick_late(void);
 
 /* board_adc.c: encoders, converted one channel after another without waiting. */
 void board_adc_init(void);

@@ -67,3 +67,8 @@ uint8_t board_tick_take(void)
     }
     return n;
 }
+
+uint8_t board_tick_late(void)
+{
+    return TCNT3 > OCR3A / 4;   /* CTC: the count restarts at each period */
+}

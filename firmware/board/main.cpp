@@ -100,15 +100,24 @@ static void serial_tx(void)
 
 /* Called by the core inside long computations (segment validation): a due
  * tick runs on time, sensors and serial output keep moving. No serial input:
- * the decoder is busy with the frame being handled. */
+ * the decoder is busy with the frame being handled. A tick taken late means
+ * the work took more than the period leaves (at 1 kHz a tick uses ~70 % of
+ * it): the work waits for the next tick, run on time, or the lateness would
+ * pile up to missed periods (18 in 180 ticks during a MOVE at 1 kHz). */
 static void board_yield(void)
 {
-    uint8_t periods = board_tick_take();
-    if (periods)
-        run_tick(periods);
-    board_adc_poll();
-    board_cells_poll();
-    serial_tx();
+    uint8_t wait = 0;   /* 1: until the next tick has run */
+    do {
+        const uint8_t periods = board_tick_take();
+        if (periods) {
+            const uint8_t late = !wait && (periods > 1 || board_tick_late());
+            run_tick(periods);
+            wait = late;
+        }
+        board_adc_poll();
+        board_cells_poll();
+        serial_tx();
+    } while (wait);
 }
 
 static void idle(void)
