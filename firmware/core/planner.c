@@ -536,8 +536,10 @@ static uint8_t build_stop(const real_t q0[], const real_t v0[], const real_t a0[
             const real_t lo = q0[j] + (dv < 0 ? dv : 0) + (da < 0 ? da : 0);
             const real_t hi = q0[j] + (dv > 0 ? dv : 0) + (da > 0 ? da : 0);
             const real_t vpk = REAL_ABS(v0[j]) + REAL_ABS(a0[j]) * t * (4.0f / 27.0f);
-            if (lo < c->q_min || hi > c->q_max || vpk > c->v_max * 1.00001f)
+            if (lo < c->q_min || hi > c->q_max || vpk > c->v_max * 1.00001f) {
                 ok = 0;
+                break;   /* this t fails: on to the shorter one */
+            }
             q1[j] = q0[j] + dv + da;
         }
         if (ok) {
