@@ -33,7 +33,10 @@ F_CPU = 16e6
 TELEMETRY_HZ = 200
 SIM_S = 600.0
 LATENCY_REQUESTS = 120
-HEARTBEAT = 0.04          # wall s: well inside the board's 0.5 s host timeout at simavr's ~2-3x real time
+HEARTBEAT = 0.04          # wall s
+# simulated ms: simavr at speed 0 ran 6x real time here, where the board's 0.5 s is 80 ms of wall clock
+# and a busy host's heartbeat missed it once in a 10-minute run (HOST_SILENT); no figure is about silence
+HOST_TIMEOUT_MS = 5000
 WALL = 120.0              # generous wall bound for any one wait
 IDLE, MOVING, HOLDING, STOPPING, FAULT = 1, 2, 3, 4, 5
 DEG = np.pi / 180
@@ -117,6 +120,7 @@ def _latency_run() -> dict:
     with avrsim.start(speed=0, seed=3, trace=trace) as board:
         with Link(board.port, heartbeat=HEARTBEAT) as lk:
             lk.wait_telemetry(lambda t: t["state"] == IDLE, WALL)
+            lk.param_set("host_timeout_ms", HOST_TIMEOUT_MS)
             lk.param_set("telemetry_hz", TELEMETRY_HZ)
             n = 0
             k = 0
@@ -174,6 +178,7 @@ def _throughput_run(sim_s: float) -> dict:
     with avrsim.start(speed=0, seed=5, stats=stats_path) as board:
         with Link(board.port, heartbeat=HEARTBEAT) as lk:
             lk.wait_telemetry(lambda t: t["state"] == IDLE, WALL)
+            lk.param_set("host_timeout_ms", HOST_TIMEOUT_MS)
             lk.param_set("telemetry_hz", TELEMETRY_HZ)
             lk.wait_telemetry(lambda t: True, WALL)
             time.sleep(0.1)                       # frames of the old rate still in flight
@@ -226,6 +231,7 @@ def _rate_run(joints: int) -> dict:
     with avrsim.start(speed=0, seed=7, joints=joints) as board:
         with Link(board.port, heartbeat=HEARTBEAT) as lk:
             lk.wait_telemetry(lambda t: t["state"] == IDLE, WALL)
+            lk.param_set("host_timeout_ms", HOST_TIMEOUT_MS)
             lk.param_set("tick_hz", RATE_HZ[joints])
             lk.param_set("telemetry_hz", RATE_TELEMETRY_HZ[joints])
             t0 = lk.wait_telemetry(lambda t: True, WALL)

@@ -38,12 +38,19 @@ def board():
         yield b
 
 
+def patient(link: Link) -> Link:
+    """The board's host timeout raised to 5 s: simavr at speed 0 runs up to 6x real
+    time on a fast machine, where 0.5 s is 80 ms of wall clock, and a busy host's
+    heartbeat thread missed that once (HOST_SILENT). No test here is about silence."""
+    link.param_set("host_timeout_ms", 5000)
+    return link
+
+
 @pytest.fixture(scope="module")
 def link(board):
-    # heartbeats well inside the board's 0.5 s host timeout even at 3x real time
     with Link(board.port, heartbeat=0.04) as lk:
         lk.wait_telemetry(lambda t: t["state"] == IDLE, WALL)
-        yield lk
+        yield patient(lk)
 
 
 @pytest.fixture
@@ -312,6 +319,7 @@ def test_hung_loop_is_reset_by_the_watchdog_and_reported():
 def test_five_joint_build_drives_its_extra_slots():
     """The seed-001 build: joint 4 on OC4C and joint 5 on OC1B close the loop too."""
     with avrsim.start(speed=0, joints=5) as b, Link(b.port, heartbeat=0.04) as lk:
+        patient(lk)
         info = lk.info()
         assert info["n_joints"] == 5
         assert [j["actuator"] for j in info["joints"]] == ["servo", "linear", "linear", "linear", "servo"]
@@ -333,6 +341,7 @@ def test_commands_do_not_stall_the_control_tick():
     waited up to half a period) leave no tick missed or late. Its own
     simulator: the harness's interval statistics cover the whole run."""
     with avrsim.start(speed=0, seed=7) as board, Link(board.port, heartbeat=0.04) as arm:
+        patient(arm)
         arm.wait_telemetry(lambda t: t["state"] == IDLE, WALL)
         q0 = np.radians([-20.0, 30.0, 60.0])      # away from the limits the arm boots at
         arm.move(q0.tolist(), duration=0)
@@ -360,7 +369,7 @@ def test_a_1khz_tick_streams_segments_on_time():
     4 periods that raise FAULT_OVERRUN (a stretch between yields took up to
     3.8 ms before; the reach was refused, the arm faulted)."""
     with avrsim.start(speed=0) as b, Link(b.port, heartbeat=0.04) as lk:
-        lk.wait_telemetry(lambda t: t["state"] == IDLE, WALL)
+        patient(lk).wait_telemetry(lambda t: t["state"] == IDLE, WALL)
         lk.param_set("tick_hz", 1000)
         lk.param_set("telemetry_hz", 200)
         q0 = np.radians([-20.0, 30.0, 60.0])
@@ -384,7 +393,7 @@ def test_a_1khz_tick_survives_a_move_back_at_speed():
     due ticks, the work still left ticks late (18 in 180 ticks, near the rule's
     20 in 200): a tick taken late now makes the work wait for the next one."""
     with avrsim.start(speed=0) as b, Link(b.port, heartbeat=0.04) as lk:
-        lk.wait_telemetry(lambda t: t["state"] == IDLE, WALL)
+        patient(lk).wait_telemetry(lambda t: t["state"] == IDLE, WALL)
         lk.param_set("tick_hz", 1000)
         lk.param_set("telemetry_hz", 200)
         q0 = np.radians([-20.0, 30.0, 60.0])
