@@ -297,8 +297,7 @@ def test_parameters_survive_a_reset_in_eeprom(tmp_path):
 def test_hung_loop_is_reset_by_the_watchdog_and_reported():
     with avrsim.start(speed=0) as b, Link(b.port, heartbeat=0.04) as lk:
         lk.wait_telemetry(lambda t: t["state"] == IDLE, WALL)
-        b.hang()
-        t_hang = b.state()["t"]
+        t_hang = b.hang()["t"]                       # the harness's own time of it
         deadline = time.monotonic() + WALL
         info = None
         while time.monotonic() < deadline:
@@ -363,19 +362,25 @@ def test_commands_do_not_stall_the_control_tick():
         assert board.stats()["tick_interval_cycles"]["max"] < 1.25 * 16e6 / arm.info()["tick_hz"]
 
 
+def at_1khz(lk: Link) -> tuple[np.ndarray, int]:
+    """tick_hz 1000 (the fastest 3 joints may choose) with 200 frames/s, the arm at
+    rest away from its boot limits: that pose and the late-tick count there."""
+    patient(lk).wait_telemetry(lambda t: t["state"] == IDLE, WALL)
+    lk.param_set("tick_hz", 1000)
+    lk.param_set("telemetry_hz", 200)
+    q0 = np.radians([-20.0, 30.0, 60.0])
+    lk.move(q0.tolist(), duration=0)
+    idle_after_motion(lk, sim_s=60.0)
+    return q0, lk.next_telemetry(WALL)["overruns"]
+
+
 def test_a_1khz_tick_streams_segments_on_time():
     """At tick_hz 1000 (the fastest 3 joints may choose) the whole-segment
     checks of a streamed reach yield often enough that no tick is late by the
     4 periods that raise FAULT_OVERRUN (a stretch between yields took up to
     3.8 ms before; the reach was refused, the arm faulted)."""
     with avrsim.start(speed=0) as b, Link(b.port, heartbeat=0.04) as lk:
-        patient(lk).wait_telemetry(lambda t: t["state"] == IDLE, WALL)
-        lk.param_set("tick_hz", 1000)
-        lk.param_set("telemetry_hz", 200)
-        q0 = np.radians([-20.0, 30.0, 60.0])
-        lk.move(q0.tolist(), duration=0)
-        idle_after_motion(lk, sim_s=60.0)
-        over0 = lk.next_telemetry(WALL)["overruns"]
+        _, over0 = at_1khz(lk)
         arm = Exo3()
         plan = plan_reach(arm.fk(np.array(lk.next_telemetry(WALL)["q_ref"])), arm.fk(np.radians([10, 40, 80])))
         assert len(plan.segments) >= 3
@@ -393,13 +398,7 @@ def test_a_1khz_tick_survives_a_move_back_at_speed():
     due ticks, the work still left ticks late (18 in 180 ticks, near the rule's
     20 in 200): a tick taken late now makes the work wait for the next one."""
     with avrsim.start(speed=0) as b, Link(b.port, heartbeat=0.04) as lk:
-        patient(lk).wait_telemetry(lambda t: t["state"] == IDLE, WALL)
-        lk.param_set("tick_hz", 1000)
-        lk.param_set("telemetry_hz", 200)
-        q0 = np.radians([-20.0, 30.0, 60.0])
-        lk.move(q0.tolist(), duration=0)
-        idle_after_motion(lk, sim_s=60.0)
-        over0 = lk.next_telemetry(WALL)["overruns"]
+        q0, over0 = at_1khz(lk)
         lk.move((q0 + np.radians([8.0, 4.0, 8.0])).tolist(), duration=0)
         start = lk.wait_telemetry(lambda t: t["state"] == MOVING, WALL)
         lk.wait_telemetry(lambda t: t["t_us"] > start["t_us"] + 1e6, WALL)     # near its peak speed

@@ -180,6 +180,18 @@ def _yielding(p, fn):
     return cb
 
 
+def _fault_at_first_yield(p):
+    """A fault (the queue dropped, as safety does) in the tick run at the first yield;
+    returns the list of yields seen and the callback to keep alive."""
+    calls = []
+
+    def fault():
+        if not calls:
+            p.lib.planner_abort()
+        calls.append(1)
+    return calls, _yielding(p, fault)
+
+
 def test_segment_appended_while_ticks_cross_a_boundary(m):
     """Ticks run inside a SEGMENT's validation and conversion (the board's
     yields) and carry the running segment into the next: the new one still goes
@@ -221,13 +233,7 @@ def test_queue_dropped_during_validation_refuses_the_segment(m):
     p = Planner(m)
     q0 = p.state()[0]
     coeffs = [hermite5_ref(q0[j], 0, 0, q0[j] + 0.02, 0, 0, 5) for j in range(N)]
-    calls = []
-
-    def fault():
-        if not calls:
-            p.lib.planner_abort()
-        calls.append(1)
-    cb = _yielding(p, fault)
+    calls, cb = _fault_at_first_yield(p)
     try:
         assert p.append(5, coeffs)[0] == ST_BAD_STATE
     finally:
@@ -266,13 +272,7 @@ def test_fault_while_a_move_is_converted_refuses_it(m):
     plan: the move is refused as BAD_STATE and the arm stays at rest."""
     p = Planner(m)
     q0 = p.state()[0]
-    calls = []
-
-    def fault():
-        if not calls:
-            p.lib.planner_abort()
-        calls.append(1)
-    cb = _yielding(p, fault)
+    calls, cb = _fault_at_first_yield(p)
     try:
         assert p.move(q0 + 0.01, 1.0) == ST_BAD_STATE
     finally:
