@@ -103,7 +103,7 @@ static void serial_tx(void)
  * the decoder is busy with the frame being handled. A tick taken late means
  * the work took more than the period leaves (at 1 kHz a tick uses ~70 % of
  * it): the work waits for the next tick, run on time, or the lateness would
- * pile up to missed periods (18 in 180 ticks during a MOVE at 1 kHz). */
+ * pile up to missed periods (19 late in ~180 ticks during one MOVE at 1 kHz). */
 static void board_yield(void)
 {
     uint8_t wait = 0;   /* 1: until the next tick has run */
