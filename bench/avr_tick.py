@@ -25,6 +25,10 @@ FIGURES = {
                             "cycles", fmt="{:,.0f}"),
     "avr_tick_dry_j5": Spec("AVR tick where a host stream runs dry while moving (smooth stop built), 5 joints",
                             "cycles", fmt="{:,.0f}"),
+    "avr_stop_j3": Spec("Smooth stop built mid-move (a STOP, or a fault's stop inside the tick), 3 joints",
+                        "cycles", fmt="{:,.0f}"),
+    "avr_stop_j5": Spec("Smooth stop built mid-move (a STOP, or a fault's stop inside the tick), 5 joints",
+                        "cycles", fmt="{:,.0f}"),
     "avr_horner_float_per_joint": Spec("Baseline: float Horner position + velocity, one joint, median",
                                        "cycles", target_text="baseline", fmt="{:,.0f}"),
     "avr_yield_stretch_j3": Spec("Longest stretch between yields while a move or a segment is checked and queued, 3 joints",
@@ -58,14 +62,14 @@ def _cycles_tool(out: Path) -> Path:
     return exe
 
 
-def _default_tick_hz(joints: int) -> int:
-    """CORE_TICK_HZ as core_config.h sets it for this joint count."""
+def _tick_hz(joints: int, name: str = "CORE_TICK_HZ") -> int:
+    """CORE_TICK_HZ (the default rate) or CORE_TICK_HZ_MAX as core_config.h sets it for this joint count."""
     out = run(["avr-gcc", "-mmcu=atmega2560", "-E", "-dM", f"-DCORE_JOINTS={joints}", "-x", "c",
-               str(ROOT / "firmware/core/core_config.h")], "reading CORE_TICK_HZ")
+               str(ROOT / "firmware/core/core_config.h")], f"reading {name}")
     for line in out.splitlines():
-        if line.startswith("#define CORE_TICK_HZ "):
+        if line.startswith(f"#define {name} "):
             return int(line.split()[2])
-    raise RuntimeError("core_config.h defines no CORE_TICK_HZ")
+    raise RuntimeError(f"core_config.h defines no {name}")
 
 
 def _measure(cycles: Path, elf: Path) -> dict:
@@ -125,7 +129,7 @@ def run_group(ctx: dict) -> dict[str, Result]:
                     None, f"not measured: the arm faulted during the benchmark move (tick_bench.c), so the "
                           f"ticks were those of a held arm", detail=r)
             continue
-        hz = _default_tick_hz(joints)
+        hz = _tick_hz(joints)
         base = f"{joints * per_joint:,} cycles ({joints} x float Horner)" if per_joint else "Horner baseline not run"
         for key in ("median", "worst"):
             c = r["amortised"][key]
@@ -136,6 +140,7 @@ def run_group(ctx: dict) -> dict[str, Result]:
                 note += "; WARNING: the board refused a benchmark segment, so the move was shorter"
             res[f"avr_tick_j{joints}_{key}"] = Result(c, note, baseline=f"{base}; paper: 20 Hz loop", detail=r)
         res[f"avr_tick_dry_j{joints}"] = _dry_tick(cycles, core, out, joints, hz)
+        res[f"avr_stop_j{joints}"] = _stop_cost(cycles, core, out, joints, hz)
         res[f"avr_yield_stretch_j{joints}"] = _yield_stretch(cycles, core, out, joints)
         res[f"avr_telemetry_frame_j{joints}"] = frame = _frame_cost(cycles, core, out, joints)
         res[f"avr_tick_bound_j{joints}"] = _bound(joints, res["avr_fd_floor_per_joint"], frame)
@@ -202,6 +207,22 @@ def _dry_tick(cycles: Path, core: list[str], out: Path, joints: int, hz: int) ->
     c = r["tick"]["worst"]
     return Result(c, f"tick_bench.c with BENCH_SEGMENTS=3, worst of {r['ticks']} ticks: {c / F_CPU * 1e3:.1f} ms "
                      f"at 16 MHz, {c / (F_CPU / hz):.0%} of the default {hz} Hz tick", detail=r)
+
+
+def _stop_cost(cycles: Path, core: list[str], out: Path, joints: int, hz: int) -> Result:
+    """planner_stop() halfway through a board move: the acceleration evaluated, the stop fitted, built
+    and converted in one piece. In the tick (a fault's smooth stop) it adds to that tick."""
+    try:
+        r = _tick_variant(cycles, core, out / f"tick{joints}_stop.elf", joints, ["-DBENCH_STOP"],
+                          f"the {joints}-joint stop benchmark")
+    except RuntimeError as e:
+        return Result(None, _why(e))
+    if r["refused"] or r["faulted"]:
+        return Result(None, "not measured: the benchmark move was refused or faulted", detail=r)
+    c = r["tick"]["worst"]
+    fast = _tick_hz(joints, "CORE_TICK_HZ_MAX")
+    return Result(c, f"tick_bench.c with BENCH_STOP: {c / F_CPU * 1e3:.1f} ms at 16 MHz, {c / (F_CPU / hz):.0%} of "
+                     f"the default {hz} Hz tick, {c / (F_CPU / fast):.1f} periods at {fast} Hz", detail=r)
 
 
 def _fd_floor(cycles: Path, out: Path) -> Result:

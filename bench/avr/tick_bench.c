@@ -26,7 +26,8 @@ uint16_t persist_read(uint8_t *blob, uint16_t max) { (void)blob; (void)max; retu
  * board's default rate); the difference of the two is a frame's cost.
  * -DBENCH_YIELDS: the marks frame the stretches between the core's yields
  * while a board move from rest and each segment are checked and queued,
- * not the ticks. */
+ * not the ticks. -DBENCH_STOP: they frame one planner_stop() halfway through
+ * a board move (a STOP, or the smooth stop of a fault, built in the tick). */
 #ifdef BENCH_YIELDS
 #include "yield.h"
 #define TICK_MARK 0
@@ -49,6 +50,8 @@ static void marked_move(const real_t *from, real_t by)
     GPIOR0 = 2;
     core_set_yield(0);
 }
+#elif defined(BENCH_STOP)
+#define TICK_MARK 0
 #else
 #define TICK_MARK 1
 #endif
@@ -91,6 +94,21 @@ int main(void)
     safety_hello();
     for (int i = 0; i < 20; i++)
         tick(&now, 0);
+#ifdef BENCH_STOP
+    real_t goal[CORE_JOINTS];
+    uint8_t bad_move;
+    for (uint8_t j = 0; j < CORE_JOINTS; j++)
+        goal[j] = mid[j] + 0.01f;
+    if (planner_move_to(goal, 0, &bad_move) != 0)
+        GPIOR1 = 0xEE;
+    for (int i = 0; i < 1200 && core_q_ref(0) < mid[0] + 0.005f; i++)
+        tick(&now, 0);
+    GPIOR0 = 1;
+    planner_stop();
+    GPIOR0 = 2;
+    for (int i = 0; i < 1200 && planner_mode() != PLAN_IDLE; i++)
+        tick(&now, 0);
+#endif
 #ifdef BENCH_YIELDS
     /* first board moves: one from rest, and halfway through it one back,
      * which the board makes a stop and a move from rest */
