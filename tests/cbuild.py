@@ -37,7 +37,8 @@ def _cdef(defines: list[str], header: Path) -> str:
     return out
 
 
-MOTION_MODULES = ("joint_config", "settings", "quintic", "segment_check", "planner", "filter", "control",
+MOTION_MODULES = ("joint_config", "settings", "quintic", "segment_check", "trajectory", "plan", "planner_queue",
+                  "board_move", "board_stop", "filter", "control",
                   "yield", "fixed", "joint_fx")
 
 

@@ -82,7 +82,7 @@ def test_core_modules_have_no_dependency_cycle(graph):
 def test_receiving_sending_and_state_are_leaves_below_the_commands(graph):
     """comms (bytes in), txbuf (bytes out) and core_state use nothing that acts
     on requests; every outgoing message is built in report.c."""
-    above = {"core", "commands", "safety", "report", "planner"}
+    above = {"core", "commands", "safety", "report", "planner_queue", "board_move", "board_stop", "plan"}
     for leaf in ("comms", "txbuf", "core_state"):
         assert not graph[leaf] & above, (leaf, graph[leaf])
     senders = {m for m, deps in graph.items() if "txbuf" in deps} - {"core", "commands"}

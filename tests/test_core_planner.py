@@ -14,10 +14,10 @@ TICK_US = 2000
 DT = TICK_US * 1e-6
 FX = 2.0 ** 24  # fixed.h
 # The tick's reference is fixed point: 2^-24 rad (6e-8) resolution plus the
-# integer Horner's few units of 2^-28 * sum|c| (planner.c): the AVR float
+# integer Horner's few units of 2^-28 * sum|c| (trajectory.c): the AVR float
 # evaluation it replaced was good to ~1e-7 rad as well.
 Q_TOL = 2e-7
-# Its velocity takes 16 bits of tau (planner.c): within 1e-4 of the joint's
+# Its velocity takes 16 bits of tau (trajectory.c): within 1e-4 of the joint's
 # maximum speed, a tenth of the linear actuator's per-mille duty step.
 V_TOL = 1e-4
 N = 3
@@ -282,7 +282,7 @@ def test_fault_while_a_move_is_converted_refuses_it(m):
     assert p.move(q0 + 0.01, 1.0) == ST_OK           # the same move, no fault: it runs
 
 
-LEAD = 20   # ticks: planner.c's REPLAN_LEAD_US (40 ms) at TICK_US
+LEAD = 20   # ticks: board_move.c's REPLAN_LEAD_US (40 ms) at TICK_US
 
 
 def _first_move(p, ticks, by=0.01):

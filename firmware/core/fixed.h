@@ -28,7 +28,7 @@ uint32_t fx_mul_u16(uint32_t a, uint16_t b);
 uint32_t fx_mulhi_u(uint32_t a, uint32_t b);
 
 /* (p * t) / 2^32 for t unsigned, rounded down (on the AVR to within one
- * unit below): planner.c scales the velocity with it. */
+ * unit below): trajectory.c scales the velocity with it. */
 int32_t fx_mulhi(int32_t p, uint32_t t);
 
 /* A quintic's coefficients (rad, quintic.h) as the tick evaluates them:

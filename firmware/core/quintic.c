@@ -3,7 +3,7 @@
 void quintic_eval_tau(const real_t c[6], real_t tau, real_t *q, real_t *d, real_t *s)
 {
     /* Horner for the value and both derivatives in one pass (the slow paths'
-     * evaluation: the tick has its own, in integers, in planner.c) */
+     * evaluation: the tick has its own, in integers, in trajectory.c) */
     real_t p = c[5], p1 = 0, p2 = 0;
     for (int k = 4; k >= 0; k--) {
         p2 = p2 * tau + p1;

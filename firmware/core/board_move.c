@@ -1,0 +1,252 @@
+/* The moves the board plans itself (planner_move_to): minimum angle jerk from
+ * the reference state to a target at rest, the shortest the speed limits
+ * allow or of a given duration, and where no single quintic makes it from a
+ * moving state, a smooth stop followed by a move from rest. */
+#include "plan.h"
+#include "board_stop.h"
+#include "joint_config.h"
+#include "quintic.h"
+#include "real.h"
+#include "status.h"
+#include "yield.h"
+
+#define MIN_MOVE_TIME 0.05f    /* s: shortest move the board plans */
+#define REPLAN_LEAD_US 40000u  /* us: how far ahead a stop-then-go starts (stop_then_go) */
+
+/* Build in plan.scratch a quintic from (q0, v0, a0) to q1 at rest in duration
+ * (v0, a0 NULL: from rest). */
+static void build_from(const real_t q0[], const real_t v0[], const real_t a0[], const real_t q1[],
+                       real_t duration)
+{
+    plan.scratch.duration = duration;
+    for (uint8_t j = 0; j < CORE_JOINTS; j++) {
+        core_yield();   /* only where the caller allows it (a MOVE) */
+        quintic_from_boundary(q0[j], v0 ? v0[j] : 0, a0 ? a0[j] : 0, q1[j], 0, 0, duration, plan.scratch.c[j]);
+    }
+}
+
+/* The velocity and acceleration of the reference r (plan_ref), zero unless
+ * moving. */
+static void current_va(const joint_state_t *r, real_t v[], real_t a[])
+{
+    plan_ref_accel();
+    const uint8_t moving = plan_moving();
+    for (uint8_t j = 0; j < CORE_JOINTS; j++) {
+        v[j] = moving ? r->v[j] : 0;
+        a[j] = moving ? r->a[j] : 0;
+    }
+}
+
+/* Duration at which the rest-to-rest minimum-jerk move from q0 to q1 peaks
+ * (1.875 D / T) at the slowest joint's maximum speed; *slowest names that joint. */
+static real_t rest_to_rest_time(const real_t q0[], const real_t q1[], uint8_t *slowest)
+{
+    real_t t = 0;
+    for (uint8_t j = 0; j < CORE_JOINTS; j++) {
+        real_t need = 1.875f * REAL_ABS(q1[j] - q0[j]) / joint_cfg[j].v_max;
+        if (need > t) {
+            t = need;
+            *slowest = j;
+        }
+    }
+    return t;
+}
+
+/* A move from q0 (v0, a0) to q1 at rest in t seconds, built, converted (into
+ * d, end) and checked joint by joint, starting with joint *first, the one
+ * that failed the last try: a failing try costs one joint. Due ticks run
+ * between joints. */
+static uint8_t try_move(const real_t q0[], const real_t q1[], real_t t, const real_t v0[], const real_t a0[],
+                        slot_t *d, joint_state_t *end, uint8_t *first, uint8_t *bad_joint)
+{
+    if (!trajectory_duration_ok(t, plan.tick_us))
+        return ST_BAD_DURATION;
+    plan.scratch.duration = t;
+    trajectory_convert_time(d, t);
+    for (uint8_t i = 0; i < CORE_JOINTS; i++) {
+        const uint8_t j = (uint8_t)((*first + i) % CORE_JOINTS);
+        core_yield();
+        quintic_from_boundary(q0[j], v0[j], a0[j], q1[j], 0, 0, t, plan.scratch.c[j]);
+        trajectory_convert_joint(d, end, &plan.scratch, j, 1);
+        core_yield();
+        const uint8_t st = trajectory_check_joint(d, j);
+        if (st != ST_OK) {
+            *first = j;
+            if (bad_joint)
+                *bad_joint = j;
+            return st;
+        }
+    }
+    return ST_OK;
+}
+
+/* A new target no single quintic reaches within the speed limits from the
+ * current (moving, accelerating) state: stop smoothly, then minimum jerk from
+ * rest. Building and converting both take milliseconds of the CPU, so due
+ * ticks run meanwhile and the plan goes on: the stop starts where the plan
+ * will be REPLAN_LEAD_US from now (the segment running then ends there, what
+ * follows is dropped), or twice that where no stop fits (at the peak of a
+ * move at full speed, still accelerating). Refused (BAD_STATE) if the plan
+ * reached that point or changed course first. Both checks are analytic. */
+static uint8_t stop_then_go(const real_t q[CORE_JOINTS])
+{
+    uint8_t k, fits, st = ST_OK;
+    uint32_t us, lead = REPLAN_LEAD_US;
+    slot_t d[2];
+    joint_state_t end;
+    real_t q0[CORE_JOINTS], v0[CORE_JOINTS], a0[CORE_JOINTS];
+    plan_mark_t mark;
+    plan_work_begin(&mark);
+    do {
+        k = plan.head;
+        us = plan.seg_us + lead;
+        for (uint8_t ahead = 1; us > plan.queue[k].dur_us && ahead < plan.count; ahead++) {
+            us -= plan.queue[k].dur_us;
+            k = (uint8_t)((k + 1) % CORE_QUEUE_LEN);
+        }
+        if (us > plan.queue[k].dur_us)
+            us = plan.queue[k].dur_us;   /* the plan ends sooner: from its end */
+        trajectory_state(&plan.queue[k], us, q0, v0, a0);
+        fits = board_stop_build(q0, v0, a0);
+        lead *= 2;
+    } while (!fits && lead <= 2 * REPLAN_LEAD_US);
+    if (!fits)
+        st = ST_SPEED;
+    else {
+        trajectory_convert(&d[0], &end, &plan.scratch, 1, 1);
+        uint8_t slowest = 0;
+        real_t t = rest_to_rest_time(end.q, q, &slowest);
+        if (t < MIN_MOVE_TIME)
+            t = MIN_MOVE_TIME;
+        build_from(end.q, 0, 0, q, t * (1 + 1e-6f));
+        trajectory_convert(&d[1], &end, &plan.scratch, 1, 1);
+    }
+    const uint8_t changed = plan_work_end(&mark);
+    if (st != ST_OK)
+        return st;
+    /* k still queued, at the same place (no segment was appended meanwhile) */
+    const uint8_t now_ahead = (uint8_t)((k + CORE_QUEUE_LEN - plan.head) % CORE_QUEUE_LEN);
+    if ((changed & (PLAN_DROPPED | PLAN_MODE)) || now_ahead >= plan.count ||
+        (now_ahead == 0 && plan.seg_us >= us) || now_ahead + 3 > CORE_QUEUE_LEN)
+        return ST_BAD_STATE;
+    plan.queue[k].dur_us = us;
+    plan.count = (uint8_t)(now_ahead + 3);
+    plan.queue[(uint8_t)((k + 1) % CORE_QUEUE_LEN)] = d[0];
+    plan.queue[(uint8_t)((k + 2) % CORE_QUEUE_LEN)] = d[1];
+    plan.tail = end;
+    plan.epoch++;
+    plan.mode = PLAN_RUNNING;
+    plan.done = 0;
+    return ST_OK;
+}
+
+uint8_t planner_move_to(const real_t q[CORE_JOINTS], real_t duration, uint8_t *bad_joint)
+{
+    real_t v0[CORE_JOINTS], a0[CORE_JOINTS];
+    for (uint8_t j = 0; j < CORE_JOINTS; j++) {
+        if (!real_is_finite(q[j])) {
+            if (bad_joint) *bad_joint = j;
+            return ST_NOT_FINITE;
+        }
+        if (q[j] < joint_cfg[j].q_min || q[j] > joint_cfg[j].q_max) {
+            if (bad_joint) *bad_joint = j;
+            return ST_LIMIT;
+        }
+    }
+    if (!real_is_finite(duration))
+        return ST_NOT_FINITE;
+    slot_t d;
+    joint_state_t end;
+    /* The whole-segment check of a move from a moving state is slow, so due
+     * ticks run meanwhile (yield.h) and the old motion goes on. The new
+     * segment then starts that many ticks in, where it still matches the
+     * reference; if the motion changed course meanwhile (fault, stop, segment
+     * end) the move is refused. From rest, building and converting the move
+     * yield too, so that no tick waits for them. */
+    const uint32_t steps0 = plan.steps;
+    const joint_state_t *r = plan_ref();   /* its floats stay as they are until plan_ref() again */
+    uint8_t st = ST_OK, converted = 0;
+    plan_mark_t mark;
+    plan_work_begin(&mark);
+    current_va(r, v0, a0);
+    int at_rest = 1;
+    for (uint8_t j = 0; j < CORE_JOINTS; j++)
+        if (v0[j] != 0 || a0[j] != 0)
+            at_rest = 0;
+    if (at_rest) {
+        /* Rest to rest the minimum-jerk profile is monotone between the two
+         * (in-limit) ends and peaks at 1.875 D / T: the check is exact and
+         * cheap. Shortest duration: the slowest joint at its maximum speed. */
+        uint8_t slowest = 0;
+        const real_t need = rest_to_rest_time(r->q, q, &slowest);
+        real_t t = duration;
+        if (duration <= 0)
+            t = need > MIN_MOVE_TIME ? need * (1 + 1e-6f) : MIN_MOVE_TIME;
+        if (need > t * (1 + 1e-6f)) {
+            if (bad_joint) *bad_joint = slowest;
+            st = ST_SPEED;
+        } else if (!trajectory_duration_ok(t, plan.tick_us))
+            st = ST_BAD_DURATION;
+        else
+            build_from(r->q, v0, a0, q, t);
+    } else if (duration > 0) {
+        uint8_t first = 0;
+        st = try_move(r->q, q, duration, v0, a0, &d, &end, &first, bad_joint);
+        converted = 1;
+    } else {
+        /* Shortest duration from a moving state: the rest-to-rest time t0 =
+         * 1.875 D / v_max bounds nothing here (the arm may be on its way
+         * already, or accelerating, where a longer move is worse), so try a
+         * ladder around t0, shortest first; failing all, stop first and go from
+         * rest (below), or report the verdict at t0. */
+        uint8_t slowest = 0;
+        real_t t0 = rest_to_rest_time(r->q, q, &slowest);
+        if (t0 < MIN_MOVE_TIME)
+            t0 = MIN_MOVE_TIME;
+        uint8_t at_t0 = ST_SPEED, joint_t0 = 0, seen_t0 = 0, first = slowest;
+        st = ST_SPEED;
+        real_t f = 0.5f;   /* 0.5 t0 ... 3.8 t0 in steps of 1.5; then stop_then_go */
+        for (uint8_t i = 0; i < 6 && st != ST_OK; i++, f *= 1.5f) {
+            const real_t t = t0 * f;
+            if (t < MIN_MOVE_TIME)
+                continue;
+            st = try_move(r->q, q, t, v0, a0, &d, &end, &first, bad_joint);
+            converted = 1;
+            if (f >= 1.0f && !seen_t0) {
+                seen_t0 = 1;
+                at_t0 = st;
+                joint_t0 = bad_joint ? *bad_joint : 0;
+            }
+        }
+        if (st != ST_OK) {
+            st = at_t0;
+            if (bad_joint)
+                *bad_joint = joint_t0;
+        }
+    }
+    if (st == ST_OK && !converted)
+        trajectory_convert(&d, &end, &plan.scratch, 1, 1);
+    if (plan_work_end(&mark))
+        return ST_BAD_STATE;
+    if ((st == ST_SPEED || st == ST_LIMIT) && duration <= 0)
+        return stop_then_go(q);
+    if (st != ST_OK)
+        return st;
+    const uint32_t late_us = (plan.steps - steps0) * plan.tick_us;
+    if (late_us) {
+        if (late_us >= d.dur_us)
+            return ST_BAD_STATE;
+        r = plan_ref();   /* where the ticks run meanwhile took the reference */
+        const real_t tau = (real_t)late_us / (plan.scratch.duration * 1e6f);
+        for (uint8_t j = 0; j < CORE_JOINTS; j++) {
+            real_t qn, vn;
+            quintic_eval(plan.scratch.c[j], plan.scratch.duration, tau, &qn, &vn, 0);
+            if (!plan_near(qn, r->q[j], PLANNER_CONT_TOL_Q) || !plan_near(vn, r->v[j], PLANNER_CONT_TOL_V))
+                return duration <= 0 ? stop_then_go(q) : ST_BAD_STATE;
+        }
+    }
+    plan.done = 0;
+    plan_run(&d, &end, PLAN_RUNNING);
+    plan.seg_us = late_us;
+    return ST_OK;
+}

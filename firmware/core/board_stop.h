@@ -1,0 +1,20 @@
+/* The smooth stops the board builds itself (board_stop.c). Private to the
+ * planner's files; the public calls are planner_stop and planner_abort
+ * (planner.h). */
+#ifndef BOARD_STOP_H
+#define BOARD_STOP_H
+
+#include <stdint.h>
+#include "core_config.h"
+
+/* Build in plan.scratch the smooth stop from the state (q0, v0, a0), the
+ * longest of stop_time, stop_time / 2, ... (down to one tick) that keeps
+ * every joint inside its limits and under its maximum speed. Returns 0 when
+ * none fits. Due ticks run between joints where the caller allows it. */
+uint8_t board_stop_build(const real_t q0[], const real_t v0[], const real_t a0[]);
+
+/* The queue ran dry while moving (a stream that fell behind): stop smoothly
+ * from the end state of the segment that just ended, the queue's tail. */
+void board_stop_when_dry(void);
+
+#endif
