@@ -85,6 +85,34 @@ def test_size_check_fails_over_budget(tmp_path):
     assert subprocess.run(tool, capture_output=True).returncode == 0
 
 
+def test_size_check_keeps_code_and_constants_in_the_lower_64_kb(tmp_path):
+    """Near program-memory pointers (memcpy_P, __flash) reach 64 KB: the firmware's
+    flash tables are found and lie below it, and an ELF whose constants reach past
+    it fails the check even with a budget that would allow its size."""
+    fw_size = load_tool("fw_size")
+    v = make_vars()
+    subprocess.run(["make", "-s", "-C", str(ROOT), "firmware"], check=True, capture_output=True)
+    elf = ROOT / v["FW_ELF"]
+    nm = subprocess.run(["avr-nm", "-S", str(elf)], check=True, capture_output=True, text=True).stdout
+    addr, size = next((int(a, 16), int(n, 16)) for a, n, _, name in (line.split()[:4] for line in nm.splitlines()
+                                                                      if len(line.split()) >= 4)
+                      if name == "param_rows")
+    const = fw_size.constants_end(elf)
+    assert addr + size <= const <= fw_size.text_end(elf) <= fw_size.NEAR_FLASH
+    src, big = tmp_path / "far.c", tmp_path / "far.elf"
+    src.write_text("#include <avr/pgmspace.h>\n"            # 3 x 30,000 bytes (an object stays below 32 KB)
+                   "const char a[30000] PROGMEM = {1}, b[30000] PROGMEM = {2}, c[30000] PROGMEM = {3};\n"
+                   "volatile unsigned long i;\n"
+                   "int main(void) { return pgm_read_byte_far(pgm_get_far_address(a) + i) +\n"
+                   "  pgm_read_byte_far(pgm_get_far_address(b) + i) + pgm_read_byte_far(pgm_get_far_address(c) + i); }\n")
+    subprocess.run(["avr-gcc", "-mmcu=atmega2560", "-Os", str(src), "-o", str(big)], check=True)
+    assert fw_size.constants_end(big) > fw_size.NEAR_FLASH
+    r = subprocess.run([sys.executable, str(ROOT / "tools" / "fw_size.py"), str(big), "262144", "8192"],
+                       capture_output=True, text=True)
+    assert r.returncode == 1, r.stdout
+    assert "constants end at" in r.stdout and "beyond the lower 64 KB" in r.stdout
+
+
 def load_tool(name: str):
     spec = importlib.util.spec_from_file_location(name, ROOT / "tools" / f"{name}.py")
     mod = importlib.util.module_from_spec(spec)
