@@ -298,20 +298,17 @@ def gen_h(t: dict) -> str:
 
 def gen_c(t: dict) -> str:
     L = [f"/* {BANNER} */", "#include <math.h>", "#include <stddef.h>", "#include <string.h>",
-         '#include "protocol_gen.h"', '#include "joint_config.h"', '#include "settings.h"',
-         '#include "status.h"', C_HELPERS]
+         '#include "protocol_gen.h"', '#include "joint_config.h"', '#include "rom.h"',
+         '#include "settings.h"', '#include "status.h"', C_HELPERS]
     # compile-time checks that the parameter table matches the C structs
     for p in t["params"]:
         st = "joint_config_t" if p["store"] == "joint" else "settings_t"
         want = "sizeof(real_t)" if p["type"] == "real" else "sizeof(uint16_t)"
         L.append(f"typedef char proto_check_{p['name']}[sizeof(((const {st} *)0)->{p['field']}) == {want} ? 1 : -1];")
     L.append("")
-    # a table (in flash on the AVR, where a switch of assignments took ~600 B)
-    L += ["#ifdef __AVR__", "#include <avr/pgmspace.h>", "#define PARAM_ROM PROGMEM",
-          "#define param_rom_copy memcpy_P", "#else", "#define PARAM_ROM",
-          "#define param_rom_copy memcpy", "#endif", "",
-          "typedef struct {", "    uint8_t id, flags, offset;", "    real_t min, max;", "} param_row_t;", "",
-          "static const param_row_t param_rows[] PARAM_ROM = {"]
+    # the descriptors as a table in flash (rom.h)
+    L += ["typedef struct {", "    uint8_t id;", "    proto_param_desc_t desc;", "} param_row_t;", "",
+          "static const CORE_ROM param_row_t param_rows[] = {"]
     for p in t["params"]:
         st = "joint_config_t" if p["store"] == "joint" else "settings_t"
         flags = []
@@ -323,16 +320,13 @@ def gen_c(t: dict) -> str:
             flags.append("PARAM_F_NONZERO")
         if p["type"] == "u16":
             flags.append("PARAM_F_U16")
-        L.append(f"    {{PARAM_{cname(p['name'])}, {' | '.join(flags) or '0'}, (uint8_t)offsetof({st}, {p['field']}), "
-                 f"{cnum(p['min'])}, {cnum(p['max'])}}},")
+        L.append(f"    {{PARAM_{cname(p['name'])}, {{{' | '.join(flags) or '0'}, (uint8_t)offsetof({st}, {p['field']}), "
+                 f"{cnum(p['min'])}, {cnum(p['max'])}}}}},")
     L += ["};", "",
           "uint8_t proto_param_desc(uint8_t id, proto_param_desc_t *d)", "{",
           "    for (uint8_t i = 0; i < sizeof param_rows / sizeof param_rows[0]; i++) {",
-          "        param_row_t r;",
-          "        param_rom_copy(&r, &param_rows[i], sizeof r);",
-          "        if (r.id == id) {",
-          "            d->flags = r.flags;", "            d->offset = r.offset;",
-          "            d->min = r.min;", "            d->max = r.max;", "            return 1;", "        }",
+          "        if (param_rows[i].id == id) {",
+          "            *d = param_rows[i].desc;", "            return 1;", "        }",
           "    }", "    return 0;", "}", ""]
     L += ["int16_t proto_payload_len(uint8_t type)", "{", "    switch (type) {"]
     for m in t["messages"]:

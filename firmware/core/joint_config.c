@@ -45,13 +45,13 @@ typedef struct {
 } joint_row_t;
 
 #if CORE_JOINTS <= 3
-static const joint_row_t rows[CORE_JOINTS] CORE_ROM = {
+static const CORE_ROM joint_row_t rows[CORE_JOINTS] = {
     {ACTUATOR_SERVO, -70.0f, 60.0f, 5.0f, 0.0f},
     {ACTUATOR_LINEAR, 10.0f, 70.0f, 1.3f, 0.0f},
     {ACTUATOR_LINEAR, 0.0f, 110.0f, 3.6f, 0.0f},
 };
 #else
-static const joint_row_t rows[CORE_JOINTS] CORE_ROM = {
+static const CORE_ROM joint_row_t rows[CORE_JOINTS] = {
     {ACTUATOR_SERVO, -110.0f, 40.0f, 20.0f, -35.0f},   /* A1: upper arm azimuth, about the vertical */
     {ACTUATOR_LINEAR, -85.0f, 80.0f, 25.0f, -2.5f},     /* A2: upper arm elevation */
     {ACTUATOR_LINEAR, -180.0f, -40.0f, 25.0f, -110.0f},  /* A3: rotation about the upper arm */
@@ -64,9 +64,8 @@ static const joint_row_t rows[CORE_JOINTS] CORE_ROM = {
 
 joint_config_t joint_cfg[CORE_JOINTS];
 
-/* The fields every joint shares, copied in whole (cheaper in AVR code than a
- * store per constant); the row's fields follow. */
-static const joint_config_t common CORE_ROM = {
+/* The fields every joint shares; each joint's row fills in the rest. */
+static const CORE_ROM joint_config_t common = {
     .enc_scale = ENC_SCALE,
     .servo_us_per_rad = SERVO_US_PER_RAD,
     .servo_min_us = 1000,
@@ -79,10 +78,8 @@ static const joint_config_t common CORE_ROM = {
 
 void joint_config_default(uint8_t j, joint_config_t *out)
 {
-    joint_row_t row;
-    core_rom_copy(&row, &rows[j < CORE_JOINTS ? j : 0], sizeof row);
-    const joint_row_t *r = &row;
-    core_rom_copy(out, &common, sizeof *out);
+    const CORE_ROM joint_row_t *r = &rows[j < CORE_JOINTS ? j : 0];
+    *out = common;
     out->actuator = r->actuator;
     out->q_min = r->lo_deg * DEG;
     out->q_max = r->hi_deg * DEG;

@@ -4,6 +4,7 @@
 #include <string.h>
 #include "protocol_gen.h"
 #include "joint_config.h"
+#include "rom.h"
 #include "settings.h"
 #include "status.h"
 
@@ -85,65 +86,51 @@ typedef char proto_check_arm_model[sizeof(((const settings_t *)0)->arm_model) ==
 typedef char proto_check_upper_arm[sizeof(((const settings_t *)0)->upper_arm) == sizeof(real_t) ? 1 : -1];
 typedef char proto_check_forearm[sizeof(((const settings_t *)0)->forearm) == sizeof(real_t) ? 1 : -1];
 
-#ifdef __AVR__
-#include <avr/pgmspace.h>
-#define PARAM_ROM PROGMEM
-#define param_rom_copy memcpy_P
-#else
-#define PARAM_ROM
-#define param_rom_copy memcpy
-#endif
-
 typedef struct {
-    uint8_t id, flags, offset;
-    real_t min, max;
+    uint8_t id;
+    proto_param_desc_t desc;
 } param_row_t;
 
-static const param_row_t param_rows[] PARAM_ROM = {
-    {PARAM_TICK_HZ, PARAM_F_U16, (uint8_t)offsetof(settings_t, tick_hz), 50.0f, 1000.0f},
-    {PARAM_TELEMETRY_HZ, PARAM_F_LIVE | PARAM_F_U16, (uint8_t)offsetof(settings_t, telemetry_hz), 0.0f, 1000.0f},
-    {PARAM_HOST_TIMEOUT_MS, PARAM_F_LIVE | PARAM_F_U16, (uint8_t)offsetof(settings_t, host_timeout_ms), 0.0f, 10000.0f},
-    {PARAM_STOP_TIME, PARAM_F_LIVE, (uint8_t)offsetof(settings_t, stop_time), 0.1f, 2.0f},
-    {PARAM_FORCE_LIMIT, PARAM_F_LIVE, (uint8_t)offsetof(settings_t, force_limit), 1.0f, 150.0f},
-    {PARAM_CELL_SCALE, PARAM_F_NONZERO, (uint8_t)offsetof(settings_t, cell_scale), -1.0f, 1.0f},
-    {PARAM_GOAL_TIME, PARAM_F_LIVE, (uint8_t)offsetof(settings_t, goal_time), 0.1f, 5.0f},
-    {PARAM_JUMP_SPEED, 0, (uint8_t)offsetof(settings_t, jump_speed), 0.5f, 100.0f},
-    {PARAM_FROZEN_MS, PARAM_F_U16, (uint8_t)offsetof(settings_t, frozen_ms), 0.0f, 10000.0f},
-    {PARAM_CELLS_REQUIRED, PARAM_F_U16, (uint8_t)offsetof(settings_t, cells_required), 0.0f, 7.0f},
-    {PARAM_CELL_TIMEOUT_MS, PARAM_F_U16, (uint8_t)offsetof(settings_t, cell_timeout_ms), 15.0f, 1000.0f},
-    {PARAM_CELL1_TARE, 0, (uint8_t)offsetof(settings_t, cell_tare[0]), -8388608.0f, 8388607.0f},
-    {PARAM_CELL2_TARE, 0, (uint8_t)offsetof(settings_t, cell_tare[1]), -8388608.0f, 8388607.0f},
-    {PARAM_CELL3_TARE, 0, (uint8_t)offsetof(settings_t, cell_tare[2]), -8388608.0f, 8388607.0f},
-    {PARAM_Q_MIN, PARAM_F_PER_JOINT, (uint8_t)offsetof(joint_config_t, q_min), -3.2f, 3.2f},
-    {PARAM_Q_MAX, PARAM_F_PER_JOINT, (uint8_t)offsetof(joint_config_t, q_max), -3.2f, 3.2f},
-    {PARAM_V_MAX, PARAM_F_PER_JOINT, (uint8_t)offsetof(joint_config_t, v_max), 0.005f, 1.75f},
-    {PARAM_ENC_OFFSET, PARAM_F_PER_JOINT, (uint8_t)offsetof(joint_config_t, enc_offset), -10.0f, 10.0f},
-    {PARAM_ENC_SCALE, PARAM_F_PER_JOINT | PARAM_F_NONZERO, (uint8_t)offsetof(joint_config_t, enc_scale), -0.1f, 0.1f},
-    {PARAM_ENC_RAW_MIN, PARAM_F_PER_JOINT | PARAM_F_U16, (uint8_t)offsetof(joint_config_t, enc_raw_min), 0.0f, 1023.0f},
-    {PARAM_ENC_RAW_MAX, PARAM_F_PER_JOINT | PARAM_F_U16, (uint8_t)offsetof(joint_config_t, enc_raw_max), 0.0f, 1023.0f},
-    {PARAM_SERVO_CENTER_US, PARAM_F_PER_JOINT, (uint8_t)offsetof(joint_config_t, servo_center_us), 500.0f, 2500.0f},
-    {PARAM_SERVO_US_PER_RAD, PARAM_F_PER_JOINT | PARAM_F_NONZERO, (uint8_t)offsetof(joint_config_t, servo_us_per_rad), -3000.0f, 3000.0f},
-    {PARAM_SERVO_MIN_US, PARAM_F_PER_JOINT | PARAM_F_U16, (uint8_t)offsetof(joint_config_t, servo_min_us), 400.0f, 2600.0f},
-    {PARAM_SERVO_MAX_US, PARAM_F_PER_JOINT | PARAM_F_U16, (uint8_t)offsetof(joint_config_t, servo_max_us), 400.0f, 2600.0f},
-    {PARAM_KP, PARAM_F_PER_JOINT | PARAM_F_LIVE, (uint8_t)offsetof(joint_config_t, kp), 0.0f, 20.0f},
-    {PARAM_DEADBAND, PARAM_F_PER_JOINT | PARAM_F_LIVE, (uint8_t)offsetof(joint_config_t, deadband), 0.0f, 0.035f},
-    {PARAM_PATH_TOL, PARAM_F_PER_JOINT | PARAM_F_LIVE, (uint8_t)offsetof(joint_config_t, path_tol), 0.001f, 0.35f},
-    {PARAM_GOAL_TOL, PARAM_F_PER_JOINT | PARAM_F_LIVE, (uint8_t)offsetof(joint_config_t, goal_tol), 0.001f, 0.175f},
-    {PARAM_ARM_MODEL, PARAM_F_U16, (uint8_t)offsetof(settings_t, arm_model), 0.0f, 1.0f},
-    {PARAM_UPPER_ARM, 0, (uint8_t)offsetof(settings_t, upper_arm), 0.1f, 0.6f},
-    {PARAM_FOREARM, 0, (uint8_t)offsetof(settings_t, forearm), 0.1f, 0.6f},
+static const CORE_ROM param_row_t param_rows[] = {
+    {PARAM_TICK_HZ, {PARAM_F_U16, (uint8_t)offsetof(settings_t, tick_hz), 50.0f, 1000.0f}},
+    {PARAM_TELEMETRY_HZ, {PARAM_F_LIVE | PARAM_F_U16, (uint8_t)offsetof(settings_t, telemetry_hz), 0.0f, 1000.0f}},
+    {PARAM_HOST_TIMEOUT_MS, {PARAM_F_LIVE | PARAM_F_U16, (uint8_t)offsetof(settings_t, host_timeout_ms), 0.0f, 10000.0f}},
+    {PARAM_STOP_TIME, {PARAM_F_LIVE, (uint8_t)offsetof(settings_t, stop_time), 0.1f, 2.0f}},
+    {PARAM_FORCE_LIMIT, {PARAM_F_LIVE, (uint8_t)offsetof(settings_t, force_limit), 1.0f, 150.0f}},
+    {PARAM_CELL_SCALE, {PARAM_F_NONZERO, (uint8_t)offsetof(settings_t, cell_scale), -1.0f, 1.0f}},
+    {PARAM_GOAL_TIME, {PARAM_F_LIVE, (uint8_t)offsetof(settings_t, goal_time), 0.1f, 5.0f}},
+    {PARAM_JUMP_SPEED, {0, (uint8_t)offsetof(settings_t, jump_speed), 0.5f, 100.0f}},
+    {PARAM_FROZEN_MS, {PARAM_F_U16, (uint8_t)offsetof(settings_t, frozen_ms), 0.0f, 10000.0f}},
+    {PARAM_CELLS_REQUIRED, {PARAM_F_U16, (uint8_t)offsetof(settings_t, cells_required), 0.0f, 7.0f}},
+    {PARAM_CELL_TIMEOUT_MS, {PARAM_F_U16, (uint8_t)offsetof(settings_t, cell_timeout_ms), 15.0f, 1000.0f}},
+    {PARAM_CELL1_TARE, {0, (uint8_t)offsetof(settings_t, cell_tare[0]), -8388608.0f, 8388607.0f}},
+    {PARAM_CELL2_TARE, {0, (uint8_t)offsetof(settings_t, cell_tare[1]), -8388608.0f, 8388607.0f}},
+    {PARAM_CELL3_TARE, {0, (uint8_t)offsetof(settings_t, cell_tare[2]), -8388608.0f, 8388607.0f}},
+    {PARAM_Q_MIN, {PARAM_F_PER_JOINT, (uint8_t)offsetof(joint_config_t, q_min), -3.2f, 3.2f}},
+    {PARAM_Q_MAX, {PARAM_F_PER_JOINT, (uint8_t)offsetof(joint_config_t, q_max), -3.2f, 3.2f}},
+    {PARAM_V_MAX, {PARAM_F_PER_JOINT, (uint8_t)offsetof(joint_config_t, v_max), 0.005f, 1.75f}},
+    {PARAM_ENC_OFFSET, {PARAM_F_PER_JOINT, (uint8_t)offsetof(joint_config_t, enc_offset), -10.0f, 10.0f}},
+    {PARAM_ENC_SCALE, {PARAM_F_PER_JOINT | PARAM_F_NONZERO, (uint8_t)offsetof(joint_config_t, enc_scale), -0.1f, 0.1f}},
+    {PARAM_ENC_RAW_MIN, {PARAM_F_PER_JOINT | PARAM_F_U16, (uint8_t)offsetof(joint_config_t, enc_raw_min), 0.0f, 1023.0f}},
+    {PARAM_ENC_RAW_MAX, {PARAM_F_PER_JOINT | PARAM_F_U16, (uint8_t)offsetof(joint_config_t, enc_raw_max), 0.0f, 1023.0f}},
+    {PARAM_SERVO_CENTER_US, {PARAM_F_PER_JOINT, (uint8_t)offsetof(joint_config_t, servo_center_us), 500.0f, 2500.0f}},
+    {PARAM_SERVO_US_PER_RAD, {PARAM_F_PER_JOINT | PARAM_F_NONZERO, (uint8_t)offsetof(joint_config_t, servo_us_per_rad), -3000.0f, 3000.0f}},
+    {PARAM_SERVO_MIN_US, {PARAM_F_PER_JOINT | PARAM_F_U16, (uint8_t)offsetof(joint_config_t, servo_min_us), 400.0f, 2600.0f}},
+    {PARAM_SERVO_MAX_US, {PARAM_F_PER_JOINT | PARAM_F_U16, (uint8_t)offsetof(joint_config_t, servo_max_us), 400.0f, 2600.0f}},
+    {PARAM_KP, {PARAM_F_PER_JOINT | PARAM_F_LIVE, (uint8_t)offsetof(joint_config_t, kp), 0.0f, 20.0f}},
+    {PARAM_DEADBAND, {PARAM_F_PER_JOINT | PARAM_F_LIVE, (uint8_t)offsetof(joint_config_t, deadband), 0.0f, 0.035f}},
+    {PARAM_PATH_TOL, {PARAM_F_PER_JOINT | PARAM_F_LIVE, (uint8_t)offsetof(joint_config_t, path_tol), 0.001f, 0.35f}},
+    {PARAM_GOAL_TOL, {PARAM_F_PER_JOINT | PARAM_F_LIVE, (uint8_t)offsetof(joint_config_t, goal_tol), 0.001f, 0.175f}},
+    {PARAM_ARM_MODEL, {PARAM_F_U16, (uint8_t)offsetof(settings_t, arm_model), 0.0f, 1.0f}},
+    {PARAM_UPPER_ARM, {0, (uint8_t)offsetof(settings_t, upper_arm), 0.1f, 0.6f}},
+    {PARAM_FOREARM, {0, (uint8_t)offsetof(settings_t, forearm), 0.1f, 0.6f}},
 };
 
 uint8_t proto_param_desc(uint8_t id, proto_param_desc_t *d)
 {
     for (uint8_t i = 0; i < sizeof param_rows / sizeof param_rows[0]; i++) {
-        param_row_t r;
-        param_rom_copy(&r, &param_rows[i], sizeof r);
-        if (r.id == id) {
-            d->flags = r.flags;
-            d->offset = r.offset;
-            d->min = r.min;
-            d->max = r.max;
+        if (param_rows[i].id == id) {
+            *d = param_rows[i].desc;
             return 1;
         }
     }

@@ -3,9 +3,8 @@
 
 settings_t settings;
 
-/* One table copied in: smaller than a store per field (each float constant
- * stored costs 24 bytes of AVR code). */
-static const settings_t defaults CORE_ROM = {
+/* The defaults, in flash (rom.h). */
+static const CORE_ROM settings_t defaults = {
     .tick_hz = CORE_TICK_HZ,
     .telemetry_hz = 100,
     .host_timeout_ms = 500,
@@ -33,5 +32,5 @@ static const settings_t defaults CORE_ROM = {
 
 void settings_reset(void)
 {
-    core_rom_copy(&settings, &defaults, sizeof settings);
+    settings = defaults;
 }
