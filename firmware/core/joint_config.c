@@ -23,6 +23,7 @@
 #endif
 #define ENC_SCALE (ENC_SPAN_DEG * DEG / 1023.0f)
 #define COUNTS_PER_DEG (1023.0f / ENC_SPAN_DEG)
+#define RAW_MID_DEG (512.0f * ENC_SPAN_DEG / 1023.0f)   /* from raw 0 to raw 512, deg */
 /* Linear-actuator position gain, 1/s. The actuator's duty deadband leaves a
  * standing error of deadband/1000 * v_max / kp: the 5-DOF arm's faster joints
  * need the higher gain to stop within about a tenth of a degree. */
@@ -84,12 +85,11 @@ void joint_config_default(uint8_t j, joint_config_t *out)
     out->q_min = r->lo_deg * DEG;
     out->q_max = r->hi_deg * DEG;
     out->v_max = r->vmax_deg * DEG;
-    /* constants folded by hand: float arithmetic costs flash on the AVR */
-    real_t mid = r->mid_deg;
-    out->enc_offset = (mid - 512.0f * ENC_SPAN_DEG / 1023.0f) * DEG;
+    const real_t mid = r->mid_deg;
+    out->enc_offset = (mid - RAW_MID_DEG) * DEG;   /* the angle at raw 0 */
     /* plausible readings: the joint range plus 10 degrees either side */
-    out->enc_raw_min = (uint16_t)((r->lo_deg - mid + (512.0f * ENC_SPAN_DEG / 1023.0f - 10.0f)) * COUNTS_PER_DEG);
-    out->enc_raw_max = (uint16_t)((r->hi_deg - mid + (512.0f * ENC_SPAN_DEG / 1023.0f + 10.0f)) * COUNTS_PER_DEG);
+    out->enc_raw_min = (uint16_t)((r->lo_deg - mid + (RAW_MID_DEG - 10.0f)) * COUNTS_PER_DEG);
+    out->enc_raw_max = (uint16_t)((r->hi_deg - mid + (RAW_MID_DEG + 10.0f)) * COUNTS_PER_DEG);
     out->servo_center_us = 1500.0f - (1000.0f / 180.0f) * mid;
 }
 

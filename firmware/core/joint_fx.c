@@ -1,6 +1,4 @@
 #include <math.h>
-#include <stddef.h>
-#include <string.h>
 #include "joint_fx.h"
 #include "fixed.h"
 #include "joint_config.h"
@@ -30,17 +28,6 @@ static uint32_t to_u32(real_t x)
     return x >= 4.29e9f ? 0xFFFFFFFFu : (uint32_t)(x + (real_t)0.5);
 }
 
-/* Fields that only change units: rad and rad/s to fixed.h (a table: less code). */
-static const struct { uint8_t from, to; } same[] = {
-    {offsetof(joint_config_t, enc_offset), offsetof(joint_fx_t, enc_off)},
-    {offsetof(joint_config_t, q_min), offsetof(joint_fx_t, q_min)},
-    {offsetof(joint_config_t, q_max), offsetof(joint_fx_t, q_max)},
-    {offsetof(joint_config_t, v_max), offsetof(joint_fx_t, v_max)},
-    {offsetof(joint_config_t, path_tol), offsetof(joint_fx_t, path_tol)},
-    {offsetof(joint_config_t, goal_tol), offsetof(joint_fx_t, goal_tol)},
-    {offsetof(joint_config_t, deadband), offsetof(joint_fx_t, deadband)},
-};
-
 /* Out of line: the check below runs every tick, without this one's register saves. */
 static void __attribute__((noinline)) derive(void)
 {
@@ -63,12 +50,13 @@ static void __attribute__((noinline)) derive(void)
         core_yield();
         const joint_config_t *c = &joint_cfg[j];
         joint_fx_t *f = &joint_fx[j];
-        for (uint8_t i = 0; i < sizeof same / sizeof same[0]; i++) {
-            real_t x;
-            memcpy(&x, (const uint8_t *)c + same[i].from, sizeof x);
-            const int32_t y = fx_from_real(x);
-            memcpy((uint8_t *)f + same[i].to, &y, sizeof y);
-        }
+        f->enc_off = fx_from_real(c->enc_offset);
+        f->q_min = fx_from_real(c->q_min);
+        f->q_max = fx_from_real(c->q_max);
+        f->v_max = fx_from_real(c->v_max);
+        f->path_tol = fx_from_real(c->path_tol);
+        f->goal_tol = fx_from_real(c->goal_tol);
+        f->deadband = fx_from_real(c->deadband);
         /* angle = offset + (enc_k * sum) / 2^16 << enc_shift: one 32x16-bit product */
         real_t k = ldexp(REAL_ABS(c->enc_scale) / CORE_FILTER_WINDOW, FX_BITS + 16);
         f->enc_shift = 0;
