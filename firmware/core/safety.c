@@ -174,14 +174,20 @@ static inline int force_over(int32_t r, int32_t limit)
 
 static uint8_t last_estop;
 
-static void __attribute__((noinline)) raise_counts(uint16_t fault, uint8_t j, uint16_t value, uint16_t bound);
+/* Fault reports, out of line (this one and raise_fx): inlined, their float
+ * conversions would take the registers of the tick's loops that call them.
+ * Here the value and the bound are counts (readings, ticks). */
+static void __attribute__((noinline)) raise_counts(uint16_t fault, uint8_t j, uint16_t value, uint16_t bound)
+{
+    safety_raise(fault, j, value, bound);
+}
 
 /* The load cells' causes now: a required cell that is not alive
  * (FAULT_CELL_STALE), a live cell over the force limit (FAULT_FORCE). A
  * stale reading is never checked against the limit: it would keep the check
  * satisfied with a value from the past. raise: latch them too, each with its
  * report (a stale cell: its age and the bound, in ticks). */
-static uint16_t __attribute__((noinline)) cell_causes(uint16_t raise)
+static uint16_t cell_causes(uint16_t raise)
 {
     uint16_t c = 0;
     uint8_t bit = 1;
@@ -287,12 +293,7 @@ void safety_motion_done(void)
     goal_us = 0;
 }
 
-/* The fault reports, out of line: their floats would crowd the tick's loops. */
-static void __attribute__((noinline)) raise_counts(uint16_t fault, uint8_t j, uint16_t value, uint16_t bound)
-{
-    safety_raise(fault, j, value, bound);
-}
-
+/* A fault report whose value is in fixed.h units. */
 static void __attribute__((noinline)) raise_fx(uint16_t fault, uint8_t j, int32_t value, real_t bound)
 {
     safety_raise(fault, j, fx_to_real(value), bound);
@@ -363,12 +364,6 @@ static inline int32_t distance(int32_t a, int32_t b)
     return (int32_t)(a > b ? d : 0u - d);
 }
 
-/* The same out of line, for the paths that run once a window or after a move. */
-static int32_t __attribute__((noinline)) distance_slow(int32_t a, int32_t b)
-{
-    return distance(a, b);
-}
-
 static void check_motion(uint32_t dt_us)
 {
     const uint8_t s = core_state.state;
@@ -394,7 +389,7 @@ static void check_motion(uint32_t dt_us)
         f = joint_fx;
         watch_t *m = watch;
         for (uint8_t j = 0; j < CORE_JOINTS; j++, qm++, c++, f++, m++) {
-            const int32_t d = distance_slow(*qm, m->speed_q);
+            const int32_t d = distance(*qm, m->speed_q);
             /* the window is at least 0.25 s, so the bound is over SPEED_FACTOR *
              * v_max * 0.25 s = 3/8 v_max of travel; 95/256 of v_max is below that
              * by more than the float rounding: up to there it cannot trip */
@@ -418,7 +413,7 @@ static void check_motion(uint32_t dt_us)
         qr = core_state.q_ref_fx;
         f = joint_fx;
         for (uint8_t j = 0; j < CORE_JOINTS; j++, qm++, qr++, f++) {
-            const int32_t over = distance_slow(*qr, *qm) - f->goal_tol;
+            const int32_t over = distance(*qr, *qm) - f->goal_tol;
             if (over > 0)
                 reached = 0;
             if (over > worst_over) {
