@@ -351,6 +351,37 @@ def test_parameter_change_reaches_the_board_and_out_of_range_is_refused(page, bo
         board.set_param("kp", kp0, 1)
 
 
+def test_angle_parameters_are_shown_and_taken_in_degrees(page, board):
+    """As on the command line: path_tol (rad on the board) reads, is set and is refused in deg."""
+    tol0 = board.param("path_tol", 1)                               # rad, PARAM_GET on the board
+    sel = "#params input[data-name=path_tol][data-joint='1']"
+    page.wait_for_selector(sel, timeout=WAIT)
+    assert float(page.input_value(sel)) == pytest.approx(math.degrees(tol0), rel=1e-4)
+    cells = page.locator("#params tr", has=page.locator("input[data-name=path_tol]")).locator("td")
+    rng = P.PARAMS["path_tol"]
+    assert cells.nth(1).inner_text() == "deg"
+    assert cells.nth(2).inner_text() == f"{math.degrees(rng['min']):.4g} .. {math.degrees(rng['max']):.4g}"
+    new = round(math.degrees(tol0) + 0.5, 3)
+    try:
+        page.evaluate("exo.replies.set_param = null")
+        page.fill(sel, str(new))
+        page.press(sel, "Enter")
+        page.wait_for_function("exo.replies.set_param && exo.replies.set_param.ok", timeout=WAIT)
+        assert board.param("path_tol", 1) == pytest.approx(math.radians(new), rel=1e-5)
+        assert float(page.input_value(sel)) == pytest.approx(new, rel=1e-5)   # read back, in deg
+        assert "deg (read back from the board)" in page.inner_text("#params-msg")
+        page.evaluate("exo.replies.set_param = null")
+        too_big = math.degrees(rng["max"]) + 5                       # fine in rad, too much in deg
+        page.fill(sel, f"{too_big:.3f}")
+        page.press(sel, "Enter")
+        page.wait_for_function("exo.replies.set_param && !exo.replies.set_param.ok", timeout=WAIT)
+        msg = page.inner_text("#params-msg")
+        assert f"allowed {math.degrees(rng['min']):.4g} to {math.degrees(rng['max']):.4g} deg" in msg, msg
+        assert board.param("path_tol", 1) == pytest.approx(math.radians(new), rel=1e-5)
+    finally:
+        board.set_param("path_tol", tol0, 1)
+
+
 @pytest.mark.parametrize("how", ["button", "space", "escape"])
 def test_stop_stops_a_moving_arm(page, board, how):
     target, mid = long_move(page, board)

@@ -28,6 +28,7 @@ import numpy as np
 
 from . import protocol as P
 from .streaming import parse_target
+from .units import display_unit, shown_range
 from .api import (Arm, ExoError, FaultError, LinkLostError, MotionIncomplete, NotResponding, PortInUse, Progress,
                   Refused, StreamTarget, Unreachable, UsageError, VersionError, connect)
 
@@ -342,16 +343,6 @@ def _simple(name: str) -> Callable[[argparse.Namespace], int]:
     return run
 
 
-def display_unit(unit: str, rad: bool = False) -> tuple[str, float]:
-    """The unit the CLI shows a parameter in and the factor from SI to it: angles in
-    degrees (rad/s -> deg/s, us/rad -> us/deg), or SI as it is with --rad."""
-    if rad or "rad" not in unit:
-        return unit, 1.0
-    if unit.startswith("rad"):
-        return "deg" + unit[3:], math.degrees(1.0)
-    return unit.replace("/rad", "/deg"), math.radians(1.0)
-
-
 @_guard
 def cmd_params(args) -> int:
     args.rad = args.rad or _settings(args).get("units") == "rad"
@@ -389,8 +380,8 @@ def cmd_params(args) -> int:
                 if e.nak is None or e.nak.status != P.ST["PARAM_RANGE"]:
                     raise
                 # the board's rule in the unit the value was given in
-                raise Refused(f"{e.nak}: {args.name} = {args.value:g} {unit}; allowed {spec['min'] * k:.4g} to "
-                              f"{spec['max'] * k:.4g} {unit} ({spec['doc']}): {spec.get('safe', '')}", e.nak) from None
+                raise Refused(f"{e.nak}: {args.name} = {args.value:g} {unit}; {shown_range(spec, args.rad)} "
+                              f"({spec['doc']}): {spec.get('safe', '')}", e.nak) from None
             _print_param({"name": args.name, "joint": joint, "value": arm.param(args.name, joint),
                           "unit": spec["unit"], "doc": spec["doc"]}, args.rad)
         elif action == "save":

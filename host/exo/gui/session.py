@@ -19,7 +19,8 @@ from typing import Any, Callable
 import numpy as np
 
 from .. import protocol as P
-from ..api import ExoError, FaultError, MotionIncomplete, Unreachable
+from ..api import ExoError, FaultError, MotionIncomplete, Refused, Unreachable
+from ..units import display_unit, shown_range
 
 PLOT_POINTS_PER_PUSH = 4       # samples per joint sent to the plots with each update
 PATH_POINTS = 60               # hand positions drawn along a planned motion
@@ -378,39 +379,49 @@ class GuiSession:
 
     # -------------------------------------------------------------- parameters
     def params(self) -> list[dict]:
-        """The board's parameters (values read from it) with their units and ranges."""
+        """The board's parameters (values read from it) with their units and ranges, angles
+        in degrees as everywhere in the GUI and the CLI (exo.units)."""
         rows = []
         for r in self.arm.params():
             spec = P.PARAMS[r["name"]]
-            rows.append(dict(r, value=float(r["value"]), min=spec["min"], max=spec["max"], live=spec["live"],
-                             per_joint=spec["per_joint"],
+            unit, k = display_unit(spec["unit"])
+            rows.append(dict(r, value=float(r["value"]) * k, unit=unit, min=spec["min"] * k, max=spec["max"] * k,
+                             live=spec["live"], per_joint=spec["per_joint"],
                              joint_name=None if r["joint"] is None else self.arm.spec.names[r["joint"]]))
         return rows
 
     def set_param(self, name: str, value: Any, joint: int | None = None) -> dict:
-        """Set one parameter: refused here with its range when out of it, else by the board
-        with its reason; the value read back from the board on success."""
+        """Set one parameter, given in the unit params() shows (angles in degrees): refused
+        here with its range when out of it, else by the board with its reason; the value
+        read back from the board on success, in the same unit."""
         spec = P.PARAMS.get(name)
         if spec is None:
             return {"ok": False, "error": f"no parameter {name!r}"}
         try:
-            v = float(value)
+            shown = float(value)
         except (TypeError, ValueError):
             return {"ok": False, "error": f"{name}: {value!r} is not a number"}
         if spec["per_joint"] and (joint is None or not 0 <= int(joint) < self.arm.n):
             return {"ok": False, "error": f"{name} is per joint: give a joint 1 to {self.arm.n}"}
         if not spec["per_joint"]:
             joint = None
+        unit, k = display_unit(spec["unit"])
+        v = shown / k
         if not (math.isfinite(v) and spec["min"] <= v <= spec["max"]):
-            return {"ok": False, "error": f"{name} = {value} refused: allowed {spec['min']:g} to {spec['max']:g} "
-                                          f"{spec['unit']} ({spec['doc']})"}
+            return {"ok": False, "error": f"{name} = {value} {unit} refused: {shown_range(spec)} ({spec['doc']})"}
         try:
             self.arm.set_param(name, v, None if joint is None else int(joint))
             self.sent.append({"cmd": "set_param", "name": name, "joint": joint, "value": v})
             back = self.arm.param(name, None if joint is None else int(joint))
+        except Refused as e:
+            if e.nak is None or e.nak.status != P.ST["PARAM_RANGE"]:
+                return {"ok": False, "error": str(e)}
+            # the board's rule (a range, or another parameter it must agree with) in the unit shown
+            return {"ok": False, "error": f"{e.nak}: {name} = {shown:g} {unit}; {shown_range(spec)} "
+                                          f"({spec['doc']}): {spec.get('safe', '')}"}
         except ExoError as e:
             return {"ok": False, "error": str(e)}
-        return {"ok": True, "name": name, "joint": joint, "value": float(back)}
+        return {"ok": True, "name": name, "joint": joint, "value": float(back) * k, "unit": unit}
 
     def save_params(self) -> None:
         self.sent.append({"cmd": "save_params"})

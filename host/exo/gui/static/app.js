@@ -488,7 +488,8 @@ document.addEventListener('keydown', (e) => {
 
 // -------------------------------------------------------------- parameters
 // one row per parameter, one input per joint; the motion parameters first, the
-// calibration ones (which the board changes only at rest) folded below
+// calibration ones (which the board changes only at rest) folded below; angles
+// in degrees (the server converts, exo.units)
 const MAIN_PARAMS = ['kp', 'deadband', 'path_tol', 'goal_tol', 'stop_time', 'goal_time', 'force_limit', 'host_timeout_ms', 'telemetry_hz'];
 async function loadParams() {
   const r = await request('params');
@@ -502,7 +503,7 @@ async function loadParams() {
     const ps = rows.get(name), p0 = ps[0];
     const tr = document.createElement('tr');
     tr.title = p0.doc + (p0.live ? '' : ' (changes only at rest)');
-    tr.innerHTML = `<td>${name}</td><td>${p0.unit}</td><td>${p0.min} .. ${p0.max}</td>`;
+    tr.innerHTML = `<td>${name}</td><td>${p0.unit}</td><td>${+p0.min.toPrecision(4)} .. ${+p0.max.toPrecision(4)}</td>`;
     for (const p of ps) {
       const td = document.createElement('td');
       const input = document.createElement('input');
@@ -513,7 +514,7 @@ async function loadParams() {
         const v = parseFloat(input.value);
         const res = await request('set_param', { name, joint: p.joint, value: Number.isFinite(v) ? v : input.value });
         const msg = $('params-msg');
-        if (res.ok) { input.value = +res.value.toPrecision(6); input.classList.remove('bad'); msg.textContent = `${input.title} = ${res.value} (read back from the board)`; msg.style.color = ''; }
+        if (res.ok) { input.value = +res.value.toPrecision(6); input.classList.remove('bad'); msg.textContent = `${input.title} = ${+res.value.toPrecision(6)} ${res.unit} (read back from the board)`; msg.style.color = ''; }
         else { input.classList.add('bad'); msg.textContent = res.error; msg.style.color = '#c62828'; }
       });
       td.appendChild(input); tr.appendChild(td);
