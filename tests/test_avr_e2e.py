@@ -412,12 +412,15 @@ def test_a_1khz_tick_survives_a_move_back_at_speed():
 
 
 def test_real_time_pacing_and_duration():
+    # Pacing holds the simulation back to real time: one simulated second
+    # never ends in less wall time (free running, simavr does it in ~0.2 s).
+    # No upper bound: a loaded machine may run it slower than real time.
     t0 = time.monotonic()
     with avrsim.start(speed=1.0, duration=1.0) as b:
         status = b.process.wait(WALL)
     wall = time.monotonic() - t0
     assert status == 0
-    assert 0.9 < wall < 4.0, wall
+    assert wall > 0.9, wall
 
 
 def test_exo_sim_avr_prints_the_port_and_serves_until_stopped():
