@@ -114,5 +114,4 @@ def test_frame_layout_by_hand():
     raw = bytes([P.VERSION, 0x82, 0x02, 0x01, 0x04, 0x03, 0x08, 0x05])
     crc = P.crc16(raw)
     assert wire == P.cobs_encode(raw + bytes([crc & 0xFF, crc >> 8])) + b"\x00"
-    assert P.VERSION == 2
-    assert P.decode_frame(wire[:-1]) == P.Frame(2, 0x82, 0x0102, raw[4:])
+    assert P.decode_frame(wire[:-1]) == P.Frame(P.VERSION, 0x82, 0x0102, raw[4:])

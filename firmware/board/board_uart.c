@@ -2,17 +2,22 @@
  * writes take only what fits. */
 #include <avr/interrupt.h>
 #include <avr/io.h>
+#include <util/atomic.h>
 #include "board.h"
 
 #define RING 64u   /* bytes towards the host, a power of two */
 /* bytes from the host: 256, so the 8-bit indices wrap by themselves; 22 ms of
- * line time at 115200 baud, longer than any request's work (the board reads
- * no serial input while it handles a frame), so frames that arrive meanwhile
- * wait here instead of being lost */
+ * line time at 115200 baud. The loop reads it between requests, not while it
+ * handles one; a host that waits for each reply (protocol/README.md, section
+ * 3) never fills it. Frame bytes that find it full are dropped and the place
+ * marked, so the frame they belonged to is counted as lost (rx_overflow). */
 #define RX_RING 256u
 
 static volatile uint8_t rx_buf[RX_RING], tx_buf[RING];
 static volatile uint8_t rx_head, rx_tail, tx_head, tx_tail;   /* head: next write; tail: next read */
+/* bit i: frame bytes (not only delimiters) were dropped, the ring being
+ * full, just before the byte that then went into slot i */
+static volatile uint8_t rx_gap[RX_RING / 8];
 
 void board_uart_init(uint32_t baud)
 {
@@ -27,9 +32,13 @@ ISR(USART0_RX_vect)
 {
     const uint8_t c = UDR0;
     const uint8_t next = (uint8_t)(rx_head + 1);
-    if (next != rx_tail) {   /* full: the byte is lost (the frame's CRC will say so) */
+    if (next != rx_tail) {
         rx_buf[rx_head] = c;
         rx_head = next;
+    } else if (c != 0) {
+        /* full: the byte is lost; the reader learns where (a lost delimiter
+         * alone loses nothing: the host sends two between frames) */
+        rx_gap[rx_head >> 3] |= (uint8_t)(1u << (rx_head & 7));
     }
 }
 
@@ -43,10 +52,24 @@ ISR(USART0_UDRE_vect)
     tx_tail = (uint8_t)((tx_tail + 1) & (RING - 1));
 }
 
-uint8_t board_uart_read(uint8_t *buf, uint8_t max)
+static uint8_t take_gap(uint8_t slot)
+{
+    const uint8_t bit = (uint8_t)(1u << (slot & 7));
+    uint8_t was;
+    ATOMIC_BLOCK(ATOMIC_RESTORESTATE) {   /* the interrupt may set a bit of the same byte */
+        was = rx_gap[slot >> 3] & bit;
+        rx_gap[slot >> 3] &= (uint8_t)~bit;
+    }
+    return was != 0;
+}
+
+uint8_t board_uart_read(uint8_t *buf, uint8_t max, uint8_t *lost_before)
 {
     uint8_t n = 0;
+    *lost_before = rx_tail != rx_head && take_gap(rx_tail);
     while (n < max && rx_tail != rx_head) {
+        if (n && (rx_gap[rx_tail >> 3] & (uint8_t)(1u << (rx_tail & 7))))
+            break;   /* bytes were lost before this one: the next read reports them */
         buf[n++] = rx_buf[rx_tail];
         rx_tail = (uint8_t)(rx_tail + 1);
     }

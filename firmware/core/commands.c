@@ -18,12 +18,12 @@
 static uint8_t have_last;        /* last_* describe the last request done (ACKed) */
 static uint16_t last_seq, last_crc;
 static uint8_t last_type;
-static uint16_t n_bad_version, n_bad_length, n_duplicate;
+static uint16_t n_bad_version, n_unknown_type, n_bad_length, n_duplicate;
 
 void commands_init(void)
 {
     have_last = 0;
-    n_bad_version = n_bad_length = n_duplicate = 0;
+    n_bad_version = n_unknown_type = n_bad_length = n_duplicate = 0;
 }
 
 /* STATS gathers the counters of every layer the frames pass. */
@@ -35,6 +35,7 @@ static void answer_stats(uint16_t seq)
     comms_fill_stats(&m);
     txbuf_fill_stats(&m);
     m.rx_bad_version = n_bad_version;
+    m.rx_unknown_type = n_unknown_type;
     m.rx_bad_length = n_bad_length;
     m.rx_duplicate = n_duplicate;
     report_stats(&m);
@@ -171,6 +172,7 @@ void commands_dispatch(uint8_t version, uint8_t type, uint16_t seq, const uint8_
     }
     core_state.last_rx_us = now_us;  /* a valid frame of our version: the host is alive */
     if (!proto_is_request(type)) {
+        n_unknown_type++;           /* of our version only: another's counts as that */
         report_nak(seq, type, ST_UNKNOWN_TYPE, PROTO_NO_JOINT);
         return;
     }

@@ -13,12 +13,17 @@ const frame_decoder_t *comms_rx_byte(uint8_t b)
     return frame_rx(&rx, b) == FRAME_READY ? &rx : 0;
 }
 
+void comms_rx_lost(void)
+{
+    frame_rx_lost(&rx);
+}
+
 void comms_fill_stats(proto_stats_t *m)
 {
     m->rx_frames = rx.count.frames;
     m->rx_garbage = rx.count.garbage;
     m->rx_truncated = rx.count.truncated;
     m->rx_bad_crc = rx.count.bad_crc;
-    m->rx_unknown_type = rx.count.unknown_type;
     m->rx_oversize = rx.count.oversize;
+    m->rx_overflow = rx.count.lost;
 }

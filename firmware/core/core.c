@@ -168,6 +168,11 @@ void core_rx(const uint8_t *data, size_t len, uint32_t now_us)
     yield_allow(-1);
 }
 
+void core_rx_lost(void)
+{
+    comms_rx_lost();
+}
+
 size_t core_tx(uint8_t *buf, size_t max)
 {
     return txbuf_take(buf, max);

@@ -646,6 +646,8 @@ uint16_t proto_pack_stats(const proto_stats_t *m, uint8_t *out)
     p += 2;
     put_u16(p, (uint16_t)m->tx_dropped);
     p += 2;
+    put_u16(p, (uint16_t)m->rx_overflow);
+    p += 2;
     return (uint16_t)(p - out);
 }
 
@@ -677,6 +679,8 @@ uint8_t proto_unpack_stats(proto_stats_t *m, const uint8_t *in, uint16_t len)
     m->tx_frames = (uint16_t)get_u16(p);
     p += 2;
     m->tx_dropped = (uint16_t)get_u16(p);
+    p += 2;
+    m->rx_overflow = (uint16_t)get_u16(p);
     p += 2;
     return ST_OK;
 }

@@ -18,7 +18,7 @@
 #define PROTO_PARAMS_LAYOUT 0xE8BEu /* EEPROM blob layout id */
 
 enum proto_const {
-    PROTO_VERSION = 2,
+    PROTO_VERSION = 3,
     PROTO_MAX_PAYLOAD = 128,  /* bytes */
     PROTO_HEADER_LEN = 4,  /* version u8, type u8, seq u16 */
     PROTO_CRC_LEN = 2,
@@ -74,7 +74,7 @@ enum proto_len {
     PROTO_FIX_PARAM_VALUE = 8, PROTO_PJ_PARAM_VALUE = 0,
     PROTO_FIX_TELEMETRY = 16, PROTO_PJ_TELEMETRY = 6,
     PROTO_FIX_EVENT = 19, PROTO_PJ_EVENT = 0,
-    PROTO_FIX_STATS = 24, PROTO_PJ_STATS = 0,
+    PROTO_FIX_STATS = 26, PROTO_PJ_STATS = 0,
     PROTO_FIX_REPLACE = 8, PROTO_PJ_REPLACE = 24
 };
 
@@ -185,7 +185,7 @@ typedef struct {
     uint8_t joints; /* number of joints (sets the length of every per-joint field) */
     uint8_t loadcells; /* number of load cells */
     uint8_t queue_capacity; /* segments: size of the segment queue */
-    uint8_t max_payload; /* B: largest payload the board accepts */
+    uint8_t max_payload; /* B: largest payload the board's receiver takes in (a longer frame is dropped as oversize); a request must also have its type's exact length for this joint count, else NAK BAD_LENGTH */
     uint16_t tick_hz; /* Hz: control rate */
     uint16_t telemetry_hz; /* Hz: telemetry rate (0 = off) */
     uint8_t reset_cause; /* why the board last reset (bits) */
@@ -284,13 +284,14 @@ typedef struct {
     uint16_t rx_garbage; /* delimited chunks that were not valid COBS */
     uint16_t rx_truncated; /* frames shorter than header + CRC */
     uint16_t rx_bad_crc; /* frames whose CRC did not match */
-    uint16_t rx_unknown_type; /* good-CRC frames of an unknown type (NAKed) */
+    uint16_t rx_unknown_type; /* good-CRC frames of this protocol version and an unknown type (NAKed UNKNOWN_TYPE) */
     uint16_t rx_oversize; /* frames longer than the receive buffer */
-    uint16_t rx_bad_version; /* good-CRC frames of another protocol version */
+    uint16_t rx_bad_version; /* good-CRC frames of another protocol version, whatever their type */
     uint16_t rx_bad_length; /* good-CRC frames whose payload length was wrong */
     uint16_t rx_duplicate; /* retried requests answered from memory, not executed again */
     uint16_t tx_frames; /* frames queued for sending */
     uint16_t tx_dropped; /* frames dropped because the send buffer was full (their seq is skipped) */
+    uint16_t rx_overflow; /* frames lost, whole or in part, because the board's receive buffer was full (a host sent faster than the board handles requests); counted once each and in no other counter, frames that lost the delimiters between them once together */
 } proto_stats_t;
 uint16_t proto_pack_stats(const proto_stats_t *m, uint8_t *out);
 uint8_t proto_unpack_stats(proto_stats_t *m, const uint8_t *in, uint16_t len);
