@@ -57,10 +57,12 @@ void board_scope(uint8_t on);
 
 /* board_uart.c: the host link. read and write never wait: read returns the
  * bytes received so far (up to max), write takes at most board_uart_room().
- * *lost_before: bytes of a frame were dropped (the receive ring was full)
- * just before buf[0]; a read stops before the next such place. */
+ * *discard: buf[0] is a delimiter ending a chunk that lost bytes (the
+ * receive ring was full): the chunk is to be dropped; a read stops before the
+ * next such delimiter. lost: frames lost so, since boot. */
 void board_uart_init(uint32_t baud);
-uint8_t board_uart_read(uint8_t *buf, uint8_t max, uint8_t *lost_before);
+uint8_t board_uart_read(uint8_t *buf, uint8_t max, uint8_t *discard);
+uint16_t board_uart_lost(void);
 uint8_t board_uart_pending(void);
 uint8_t board_uart_room(void);
 void board_uart_write(const uint8_t *buf, uint8_t n);

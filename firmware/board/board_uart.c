@@ -15,9 +15,17 @@
 
 static volatile uint8_t rx_buf[RX_RING], tx_buf[RING];
 static volatile uint8_t rx_head, rx_tail, tx_head, tx_tail;   /* head: next write; tail: next read */
-/* bit i: frame bytes (not only delimiters) were dropped, the ring being
- * full, just before the byte that then went into slot i */
+/* Bytes dropped because the ring was full. A chunk is what the decoder sees
+ * between two delimiters that were kept; one that lost any byte (or merged
+ * frames by losing the delimiters between them) is discarded whole, and each
+ * frame in it (a run of non-zero bytes as the host sent them) counted lost.
+ * rx_gap bit i: the delimiter in slot i ends a chunk to discard. */
 static volatile uint8_t rx_gap[RX_RING / 8];
+static volatile uint16_t rx_lost;        /* frames lost, since boot */
+static uint8_t rx_runs;                  /* frames begun in the chunk since the last kept delimiter */
+static uint8_t rx_damaged;               /* the chunk lost bytes */
+static uint8_t rx_cut;                   /* a delimiter after a frame was dropped: another frame would merge */
+static uint8_t rx_after_zero = 1;        /* the last byte received was a delimiter */
 
 void board_uart_init(uint32_t baud)
 {
@@ -32,14 +40,30 @@ ISR(USART0_RX_vect)
 {
     const uint8_t c = UDR0;
     const uint8_t next = (uint8_t)(rx_head + 1);
-    if (next != rx_tail) {
-        rx_buf[rx_head] = c;
-        rx_head = next;
-    } else if (c != 0) {
-        /* full: the byte is lost; the reader learns where (a lost delimiter
-         * alone loses nothing: the host sends two between frames) */
-        rx_gap[rx_head >> 3] |= (uint8_t)(1u << (rx_head & 7));
+    const uint8_t full = next == rx_tail;
+    if (c == 0) {
+        rx_after_zero = 1;
+        if (full) {
+            if (rx_runs)
+                rx_cut = 1;
+            return;
+        }
+        if (rx_damaged && rx_runs) {
+            rx_gap[rx_head >> 3] |= (uint8_t)(1u << (rx_head & 7));
+            rx_lost = (uint16_t)(rx_lost + rx_runs);
+        }
+        rx_runs = rx_damaged = rx_cut = 0;
+    } else {
+        if (rx_after_zero && rx_runs < 0xFF)
+            rx_runs++;
+        rx_after_zero = 0;
+        if (rx_cut || full)
+            rx_damaged = 1;
+        if (full)
+            return;
     }
+    rx_buf[rx_head] = c;
+    rx_head = next;
 }
 
 ISR(USART0_UDRE_vect)
@@ -63,15 +87,24 @@ static uint8_t take_gap(uint8_t slot)
     return was != 0;
 }
 
-uint8_t board_uart_read(uint8_t *buf, uint8_t max, uint8_t *lost_before)
+uint8_t board_uart_read(uint8_t *buf, uint8_t max, uint8_t *discard)
 {
     uint8_t n = 0;
-    *lost_before = rx_tail != rx_head && take_gap(rx_tail);
+    *discard = rx_tail != rx_head && take_gap(rx_tail);
     while (n < max && rx_tail != rx_head) {
         if (n && (rx_gap[rx_tail >> 3] & (uint8_t)(1u << (rx_tail & 7))))
-            break;   /* bytes were lost before this one: the next read reports them */
+            break;   /* a delimiter that ends a chunk to discard: the next read starts with it */
         buf[n++] = rx_buf[rx_tail];
         rx_tail = (uint8_t)(rx_tail + 1);
+    }
+    return n;
+}
+
+uint16_t board_uart_lost(void)
+{
+    uint16_t n;
+    ATOMIC_BLOCK(ATOMIC_RESTORESTATE) {
+        n = rx_lost;
     }
     return n;
 }

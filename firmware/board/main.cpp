@@ -85,10 +85,11 @@ static void run_tick(uint8_t periods)
 
 static void serial_rx(void)
 {
-    uint8_t buf[32], lost;
-    uint8_t n = board_uart_read(buf, sizeof buf, &lost);
-    if (lost)
-        core_rx_lost();
+    uint8_t buf[32], discard;
+    uint8_t n = board_uart_read(buf, sizeof buf, &discard);
+    if (discard)
+        core_rx_discard();
+    core_note_rx_lost(board_uart_lost());
     if (n) {
         BOARD_MARK(BOARD_MARK_RX);
         core_rx(buf, n, micros());

@@ -168,9 +168,14 @@ void core_rx(const uint8_t *data, size_t len, uint32_t now_us)
     yield_allow(-1);
 }
 
-void core_rx_lost(void)
+void core_rx_discard(void)
 {
-    comms_rx_lost();
+    comms_rx_discard();
+}
+
+void core_note_rx_lost(uint16_t frames)
+{
+    comms_note_rx_lost(frames);
 }
 
 size_t core_tx(uint8_t *buf, size_t max)

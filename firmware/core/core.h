@@ -34,9 +34,13 @@ void core_tick(uint32_t now_us, const core_inputs_t *in, core_outputs_t *out);
 
 /* Serial bytes received from the host, in order. */
 void core_rx(const uint8_t *data, size_t len, uint32_t now_us);
-/* Bytes of a frame were lost before the next byte core_rx gets (the board's
- * receive buffer was full): that frame is dropped and counted (rx_overflow). */
-void core_rx_lost(void);
+/* The chunk core_rx is receiving lost bytes on the way (the board's receive
+ * buffer was full): it is dropped at its delimiter, the next byte core_rx
+ * gets, and counted by the board (core_note_rx_lost), not by the decoder. */
+void core_rx_discard(void);
+/* Frames lost so far because the board's receive buffer was full
+ * (STATS.rx_overflow; 0 when the board never loses any). */
+void core_note_rx_lost(uint16_t frames);
 
 /* Take up to max bytes queued for the host; returns how many were copied. */
 size_t core_tx(uint8_t *buf, size_t max);

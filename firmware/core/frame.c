@@ -16,7 +16,7 @@ static void restart(frame_decoder_t *d)
     d->left = 0;
     d->code = 0;
     d->overflow = 0;
-    d->lost = LOST_NONE;
+    d->discard = 0;
 }
 
 static void append(frame_decoder_t *d, uint8_t b)
@@ -27,46 +27,36 @@ static void append(frame_decoder_t *d, uint8_t b)
         d->buf[d->len++] = b;
 }
 
-void frame_rx_lost(frame_decoder_t *d)
+void frame_rx_discard(frame_decoder_t *d)
 {
-    /* code 0: no byte of a chunk yet (the previous one ended at a delimiter) */
-    d->lost = d->code == 0 && !d->overflow && d->lost != LOST_INSIDE ? LOST_BEFORE : LOST_INSIDE;
-}
-
-/* A chunk's failure: counted as lost when bytes went missing around it
- * (that is why it failed, or a chunk before it vanished), else as what it is. */
-static uint8_t fail(frame_decoder_t *d, uint16_t *counter)
-{
-    ++*(d->lost ? &d->count.lost : counter);
-    return FRAME_NONE;
+    d->discard = 1;
 }
 
 /* End of a chunk at a delimiter: classify it and count. */
 static uint8_t finish(frame_decoder_t *d)
 {
-    if (d->lost == LOST_INSIDE) {
-        d->count.lost++;                 /* whatever is left of it */
+    if (d->discard)
+        return FRAME_NONE;               /* lost on the way in: counted where it was lost */
+    if (d->code == 0 && !d->overflow)
+        return FRAME_NONE;               /* two delimiters in a row: idle line, not an error */
+    if (d->overflow) {
+        d->count.oversize++;
         return FRAME_NONE;
     }
-    if (d->code == 0 && !d->overflow) {
-        /* two delimiters in a row: idle line, not an error; unless the bytes
-         * lost just before were a whole chunk */
-        if (d->lost)
-            d->count.lost++;
+    if (d->left != 0) {
+        d->count.garbage++;              /* a block was cut by the delimiter */
         return FRAME_NONE;
     }
-    if (d->overflow)
-        return fail(d, &d->count.oversize);
-    if (d->left != 0)
-        return fail(d, &d->count.garbage);   /* a block was cut by the delimiter */
-    if (d->len < PROTO_HEADER_LEN + PROTO_CRC_LEN)
-        return fail(d, &d->count.truncated);
+    if (d->len < PROTO_HEADER_LEN + PROTO_CRC_LEN) {
+        d->count.truncated++;
+        return FRAME_NONE;
+    }
     uint16_t n = (uint16_t)(d->len - PROTO_CRC_LEN);
     uint16_t got = (uint16_t)(d->buf[n] | ((uint16_t)d->buf[n + 1] << 8));
-    if (crc16(CRC16_INIT, d->buf, n) != got)
-        return fail(d, &d->count.bad_crc);
-    if (d->lost)
-        d->count.lost++;                 /* the chunk before this one went missing */
+    if (crc16(CRC16_INIT, d->buf, n) != got) {
+        d->count.bad_crc++;
+        return FRAME_NONE;
+    }
     d->count.frames++;
     return FRAME_READY;
 }

@@ -28,7 +28,6 @@ typedef struct {
     uint16_t truncated;     /* valid COBS but shorter than header + CRC */
     uint16_t bad_crc;       /* CRC mismatch */
     uint16_t oversize;      /* longer than FRAME_MAX_RAW: dropped up to the next delimiter */
-    uint16_t lost;          /* chunks that lost bytes before the decoder saw them (frame_rx_lost), in no other counter */
 } frame_counters_t;
 
 typedef struct {
@@ -37,7 +36,7 @@ typedef struct {
     uint8_t left;                /* data bytes left in the current COBS block; 0: next byte is a code */
     uint8_t code;                /* code of the current block; 0 before the first */
     uint8_t overflow;            /* 1: frame too long, skipping to the delimiter */
-    uint8_t lost;                /* enum frame_lost: bytes lost before or inside the chunk in progress */
+    uint8_t discard;             /* 1: the chunk in progress lost bytes on the way in (frame_rx_discard) */
     frame_counters_t count;
 } frame_decoder_t;
 
@@ -48,11 +47,10 @@ void frame_decoder_init(frame_decoder_t *d);
 /* Feed one byte. FRAME_READY: a frame with a good CRC is in d->buf, read it
  * with the accessors below until the next call. */
 uint8_t frame_rx(frame_decoder_t *d, uint8_t byte);
-/* Bytes that were not delimiters were lost before the next byte (a receive
- * buffer overflowed). Inside a chunk: the chunk is dropped. Between chunks:
- * one went missing; the next is delivered if its CRC holds. Either way one
- * count in count.lost and none elsewhere. */
-void frame_rx_lost(frame_decoder_t *d);
+/* The chunk in progress lost bytes before they reached the decoder (a
+ * receive buffer was full): it is dropped at its delimiter, in no counter
+ * here (whoever lost the bytes counts the frames). */
+void frame_rx_discard(frame_decoder_t *d);
 
 uint8_t frame_version(const frame_decoder_t *d);
 uint8_t frame_type(const frame_decoder_t *d);

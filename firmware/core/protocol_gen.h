@@ -291,7 +291,7 @@ typedef struct {
     uint16_t rx_duplicate; /* retried requests answered from memory, not executed again */
     uint16_t tx_frames; /* frames queued for sending */
     uint16_t tx_dropped; /* frames dropped because the send buffer was full (their seq is skipped) */
-    uint16_t rx_overflow; /* frames lost, whole or in part, because the board's receive buffer was full (a host sent faster than the board handles requests); counted once each and in no other counter, frames that lost the delimiters between them once together */
+    uint16_t rx_overflow; /* frames lost, whole or in part, because the board's receive buffer was full (a host sent faster than the board handles requests); counted once each and in no other counter */
 } proto_stats_t;
 uint16_t proto_pack_stats(const proto_stats_t *m, uint8_t *out);
 uint8_t proto_unpack_stats(proto_stats_t *m, const uint8_t *in, uint16_t len);
