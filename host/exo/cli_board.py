@@ -259,7 +259,8 @@ def cmd_status(args) -> int:
         if st.hand is not None:
             print("hand " + " ".join(f"{v:.4f}" for v in st.hand) + " m")
         b = stats["board"]
-        print(f"link: board received {b['rx_frames']} frames ({b['rx_bad_crc']} bad CRC, {b['rx_garbage']} garbage), "
+        print(f"link: board received {b['rx_frames']} frames ({b['rx_bad_crc']} bad CRC, {b['rx_garbage']} garbage, "
+              f"{b['rx_overflow']} lost to a full receive buffer), "
               f"sent {b['tx_frames']} ({b['tx_dropped']} dropped); host lost {stats['host']['lost_frames']}")
         if "session" in stats:
             ss = stats["session"]
