@@ -17,7 +17,7 @@ import pytest
 from cbuild import load_core
 from exo import protocol as P
 from exo import protocol_table as T
-from protocol_harness import Board, FAULT, IDLE, MOVING, N, STOPPING
+from protocol_harness import Board, FAULT, HOLDING, IDLE, MOVING, N, STOPPING
 
 ROOT = Path(__file__).resolve().parents[1]
 DOC = (ROOT / "protocol" / "README.md").read_text()
@@ -409,3 +409,22 @@ def test_outcomes_in_each_state_are_as_the_table_says(m):
                     assert b.lib.planner_depth() == depth0, what
                 if "queue dropped" in cell:
                     assert b.lib.planner_depth() == 0, what
+
+
+def test_resume_after_holding_a_stop_goes_on_with_the_stop(m):
+    b = Board(m)
+    put_in(b, "STOPPING")
+    assert b.s.state == STOPPING
+    assert b.request("HOLD").name == "ACK"
+    b.tick(5)
+    held = b.qref()
+    assert b.s.state == HOLDING and np.array_equal(b.qref(), held)
+    assert b.request("RESUME").name == "ACK"
+    states = []
+    for _ in range(400):
+        b.tick()
+        states.append(b.s.state)
+        if b.s.state == IDLE:
+            break
+    assert states[0] == MOVING and states[-1] == IDLE and STOPPING not in states
+    assert b.lib.planner_depth() == 0
