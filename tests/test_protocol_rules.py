@@ -428,3 +428,20 @@ def test_resume_after_holding_a_stop_goes_on_with_the_stop(m):
             break
     assert states[0] == MOVING and states[-1] == IDLE and STOPPING not in states
     assert b.lib.planner_depth() == 0
+
+
+def test_a_chunk_the_board_lost_bytes_of_is_dropped_uncounted(ready):
+    """The board's receive ring dropped bytes of the chunk in progress
+    (core_rx_discard): the decoder drops it whole and counts nothing; the
+    frames lost are the board's count (core_note_rx_lost), in rx_overflow."""
+    before = ready.request("GET_STATS").fields
+    wire = b"\x00" + P.encode("START", seq=990)
+    assert replies(ready.send(wire[:-1])) == []
+    ready.lib.core_rx_discard()
+    assert replies(ready.send(b"\x00")) == []          # a good CRC, but discarded: not acted on
+    ready.lib.core_note_rx_lost(before["rx_overflow"] + 2)
+    s = ready.request("GET_STATS").fields
+    assert s["rx_overflow"] - before["rx_overflow"] == 2
+    for k in ("rx_frames", "rx_garbage", "rx_truncated", "rx_bad_crc", "rx_oversize"):
+        assert s[k] - before[k] == (1 if k == "rx_frames" else 0), k   # the GET_STATS
+    assert replies(ready.send(wire))[0]["req_seq"] == 990   # the next chunk is taken as usual

@@ -59,7 +59,7 @@ void board_scope(uint8_t on);
  * bytes received so far (up to max), write takes at most board_uart_room().
  * *discard: buf[0] is a delimiter ending a chunk that lost bytes (the
  * receive ring was full): the chunk is to be dropped; a read stops before the
- * next such delimiter. lost: frames lost so, since boot. */
+ * next such delimiter. lost: the frames lost that way since boot. */
 void board_uart_init(uint32_t baud);
 uint8_t board_uart_read(uint8_t *buf, uint8_t max, uint8_t *discard);
 uint16_t board_uart_lost(void);

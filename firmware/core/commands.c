@@ -172,7 +172,7 @@ void commands_dispatch(uint8_t version, uint8_t type, uint16_t seq, const uint8_
     }
     core_state.last_rx_us = now_us;  /* a valid frame of our version: the host is alive */
     if (!proto_is_request(type)) {
-        n_unknown_type++;           /* of our version only: another's counts as that */
+        n_unknown_type++;           /* of our version: another's counts in n_bad_version only */
         report_nak(seq, type, ST_UNKNOWN_TYPE, PROTO_NO_JOINT);
         return;
     }

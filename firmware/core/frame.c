@@ -3,8 +3,6 @@
 #include "crc16.h"
 #include "crc16_byte.h"
 
-enum frame_lost { LOST_NONE = 0, LOST_BEFORE = 1, LOST_INSIDE = 2 };
-
 void frame_decoder_init(frame_decoder_t *d)
 {
     memset(d, 0, sizeof *d);
