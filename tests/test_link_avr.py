@@ -99,26 +99,41 @@ def test_frames_back_to_back_are_all_answered(board):
     assert after["rx_frames"] - before["rx_frames"] >= 3 + len(mixed) + 1
 
 
-def test_frames_sent_faster_than_handled_are_counted_once(board):
+@pytest.mark.parametrize("mix,lead", [("moves", b"\x00"), ("mixed", b"\x00"), ("mixed", b"")])
+def test_frames_sent_faster_than_handled_are_counted_once(board, mix, lead):
+    """lead: the host's delimiter before each frame (exo.link sends one; another
+    implementation may not, and then a lost delimiter merges two frames)."""
     b, lk, rep = board
     q0 = np.array(rest_q(lk))
+    with rep.cond:
+        rep.got.clear()                               # seqs repeat across the cases
     before = lk.stats()
     # MOVEs take the board longer to plan than their 25 bytes take on the line:
     # sent back to back they pile up until the ring is full
     n = 60
     seqs = range(4000, 4000 + n)
-    lk.send_raw(b"".join(frame("MOVE", s, duration=0.0, q=list(map(float, q0 + 0.04 * (-1) ** k)))
-                         for k, s in enumerate(seqs)))
-    # the burst is 0.14 s of line time; on the board's clock 3 s later it is
-    # long handled, and a request then is answered as usual
+    frames = []
+    for k, s in enumerate(seqs):
+        q = list(map(float, q0 + 0.04 * (-1) ** k))
+        if mix == "mixed" and k % 3 == 1:
+            frames.append(P.encode("GET_STATS", seq=s))
+        elif mix == "mixed" and k % 3 == 2:
+            frames.append(P.encode("SEGMENT", seq=s, n_joints=3, duration=1.0, c=[[x, 0, 0, 0, 0, 0] for x in q]))
+        else:
+            frames.append(P.encode("MOVE", seq=s, n_joints=3, duration=0.0, q=q))
+    wire = b"".join(lead + f for f in frames)
+    lk.send_raw(wire)
+    # the burst takes well under 1 s of line time; on the board's clock 3 s
+    # later it is long handled, and a request then is answered as usual
     t0 = lk.last_telemetry["t_us"]
+    assert len(wire) / 11_520 < 1.0
     lk.wait_telemetry(lambda t: t["t_us"] - t0 > 3_000_000, WALL)
     stats = lk.stats()
     answered = [m["req_seq"] for m in rep.of(seqs)]
     assert answered == sorted(answered)
     lost = stats["rx_overflow"] - before["rx_overflow"]
     assert lost >= 1 and len(answered) < n
-    # every MOVE answered or counted lost, once, and never also as a damaged chunk
+    # every frame answered or counted lost, once, and never also as a damaged chunk
     assert len(answered) + lost == n
     for k in ("rx_garbage", "rx_bad_crc", "rx_truncated", "rx_oversize"):
         assert stats[k] == before[k], k
