@@ -83,3 +83,49 @@ def test_start_on_a_queue_that_ends_moving_stops_by_itself(link):
     with pytest.raises(Nak) as e:
         link.start()                                   # nothing queued any more
     assert e.value.status == P.ST["BAD_STATE"]
+
+
+def test_tau_zero_is_one_period_before_the_moving_event(link):
+    """Telemetry's q_ref follows the segment with tau = 0 one tick period before
+    the STATE MOVING event's t_us, and not a period earlier or later."""
+    info = link.info()
+    period_us = round(1e6 / info["tick_hz"])
+    tel = link.wait_telemetry(lambda t: t["state"] == IDLE, WALL)
+    q0 = np.array(tel["q_ref"])
+    j = int(np.argmax([jt["v_max"] for jt in info["joints"]]))
+    jt = info["joints"][j]
+    T = 1.0
+    d = 0.8 * jt["v_max"] * T / 1.875
+    d = d if q0[j] + d < jt["q_max"] - 0.01 else -d
+    c = [[q, 0, 0, 0, 0, 0] for q in q0]
+    c[j] = [q0[j], 0, 0, 10 * d, -15 * d, 6 * d]
+    while not link.events.empty():
+        link.events.get_nowait()
+    rows = []
+    off = link.subscribe(lambda t: rows.append((t["t_us"], t["q_ref"][j])))
+    try:
+        assert link.segment(T, c).name == "ACK"
+        assert link.start().name == "ACK"
+        seen = []
+        link.wait_telemetry(lambda t: seen.append(t["state"]) or (t["state"] == IDLE and MOVING in seen), WALL)
+    finally:
+        off()
+    moving = []
+    while not link.events.empty():
+        ev = link.events.get_nowait()
+        if ev["kind"] == 3 and ev["detail"] == MOVING:
+            moving.append(ev["t_us"])
+    assert len(moving) == 1
+
+    def rms(tau0_us):
+        err = []
+        for t, q in rows:
+            tau = (t - tau0_us) * 1e-6 / T
+            if 0 < tau < 1:
+                err.append(q - (q0[j] + d * (10 * tau ** 3 - 15 * tau ** 4 + 6 * tau ** 5)))
+        assert len(err) > 50
+        return float(np.sqrt(np.mean(np.square(err))))
+
+    doc = moving[0] - period_us
+    errors = {k: rms(doc + k * period_us) for k in (-1, 0, 1)}
+    assert errors[0] < 1e-4 and errors[0] < errors[-1] and errors[0] < errors[1], errors
