@@ -14,6 +14,7 @@ static void restart(frame_decoder_t *d)
     d->left = 0;
     d->code = 0;
     d->overflow = 0;
+    d->discard = 0;
 }
 
 static void append(frame_decoder_t *d, uint8_t b)
@@ -24,9 +25,16 @@ static void append(frame_decoder_t *d, uint8_t b)
         d->buf[d->len++] = b;
 }
 
+void frame_rx_discard(frame_decoder_t *d)
+{
+    d->discard = 1;
+}
+
 /* End of a chunk at a delimiter: classify it and count. */
 static uint8_t finish(frame_decoder_t *d)
 {
+    if (d->discard)
+        return FRAME_NONE;               /* lost on the way in: counted where it was lost */
     if (d->code == 0 && !d->overflow)
         return FRAME_NONE;               /* two delimiters in a row: idle line, not an error */
     if (d->overflow) {
@@ -48,8 +56,6 @@ static uint8_t finish(frame_decoder_t *d)
         return FRAME_NONE;
     }
     d->count.frames++;
-    if (!proto_is_request(d->buf[1]))
-        d->count.unknown_type++;
     return FRAME_READY;
 }
 

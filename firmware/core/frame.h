@@ -27,7 +27,6 @@ typedef struct {
     uint16_t garbage;       /* delimited chunks that were not valid COBS */
     uint16_t truncated;     /* valid COBS but shorter than header + CRC */
     uint16_t bad_crc;       /* CRC mismatch */
-    uint16_t unknown_type;  /* good CRC, type not a request this board knows (still delivered, to be NAKed) */
     uint16_t oversize;      /* longer than FRAME_MAX_RAW: dropped up to the next delimiter */
 } frame_counters_t;
 
@@ -37,6 +36,7 @@ typedef struct {
     uint8_t left;                /* data bytes left in the current COBS block; 0: next byte is a code */
     uint8_t code;                /* code of the current block; 0 before the first */
     uint8_t overflow;            /* 1: frame too long, skipping to the delimiter */
+    uint8_t discard;             /* 1: the chunk in progress lost bytes on the way in (frame_rx_discard) */
     frame_counters_t count;
 } frame_decoder_t;
 
@@ -47,6 +47,10 @@ void frame_decoder_init(frame_decoder_t *d);
 /* Feed one byte. FRAME_READY: a frame with a good CRC is in d->buf, read it
  * with the accessors below until the next call. */
 uint8_t frame_rx(frame_decoder_t *d, uint8_t byte);
+/* The chunk in progress lost bytes before they reached the decoder (a
+ * receive buffer was full): it is dropped at its delimiter, in no counter
+ * here (whoever lost the bytes counts the frames). */
+void frame_rx_discard(frame_decoder_t *d);
 
 uint8_t frame_version(const frame_decoder_t *d);
 uint8_t frame_type(const frame_decoder_t *d);
