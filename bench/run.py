@@ -5,7 +5,9 @@
                                              # (writes to build/bench/, not bench/)
 
 Order: host planning first, alone, since it is wall-clock time; then the
-firmware builds and sizes, the native-simulator tracking run; then the long
+firmware builds and sizes, the native-simulator tracking run, the GUI and gaze
+runs, the REPLACE stream on simavr at real time (the host's own work counts, so
+it runs with nothing beside it); then the long
 simavr link run starts in its own process while the CPU-bound groups (AVR
 cycle counts, trajectory fidelity) run at a lower priority beside it. Every
 figure in RESULTS.md comes from this run; a group that fails leaves its
@@ -31,6 +33,7 @@ import gui  # noqa: E402
 import host_planning  # noqa: E402
 import link  # noqa: E402
 import memory  # noqa: E402
+import replace  # noqa: E402
 import tracking  # noqa: E402
 from common import BUILD, ROOT, Result, ensure_build, nice, status, target_text  # noqa: E402
 
@@ -40,13 +43,15 @@ SECTIONS = [
     ("Whole-segment check (oracle in double; simavr cycles)", checks, list(checks.FIGURES)),
     ("Memory", memory, list(memory.FIGURES) + ["stack_peak"]),
     ("Link (real firmware in simavr, 115200 baud)", link, [k for k in link.FIGURES if k != "stack_peak"]),
+    ("Host segment replacement (REPLACE streamed to the real firmware in simavr)", replace, list(replace.FIGURES)),
     ("Host planning", host_planning, list(host_planning.FIGURES)),
     ("Trajectory fidelity (executed through the C core in float)", fidelity, list(fidelity.FIGURES)),
     ("Tracking in simulation (native simulator)", tracking, list(tracking.FIGURES)),
     ("GUI (exo gui in headless chromium, native simulator at real time)", gui, list(gui.FIGURES)),
     ("Gaze (synthetic LSL stream at 120 Hz, dwell to motion)", gaze, list(gaze.FIGURES)),
 ]
-SPECS = {**avr_tick.FIGURES, **checks.FIGURES, **memory.FIGURES, **link.FIGURES, **host_planning.FIGURES,
+SPECS = {**avr_tick.FIGURES, **checks.FIGURES, **memory.FIGURES, **link.FIGURES, **replace.FIGURES,
+         **host_planning.FIGURES,
          **fidelity.FIGURES, **tracking.FIGURES, **gui.FIGURES, **gaze.FIGURES}
 
 
@@ -181,6 +186,7 @@ def main() -> int:
     r.group("tracking on the native simulator", tracking, list(tracking.FIGURES))
     r.group("the GUI in headless chromium", gui, list(gui.FIGURES))
     r.group("gaze from a synthetic LSL stream", gaze, list(gaze.FIGURES))
+    r.group("host segment replacement on the firmware in simavr (real time)", replace, list(replace.FIGURES))
 
     link_names = list(link.FIGURES)
     link_out = BUILD / "link.json"
