@@ -122,21 +122,16 @@ class Replanner:
         ref = self.sent.t0_us
         return ref + ((t_us - ref + 2 ** 31) % 2 ** 32) - 2 ** 31
 
-    def send(self, p1, duration: Optional[float] = None, at_us: Optional[int] = None) -> Plan:
+    def send(self, p1, duration: Optional[float] = None) -> Plan:
         """Replan to hand position p1 (m) from the hand's state a few ticks ahead and send
-        it; the Plan sent. at_us: switch at this board time instead (a schedule on the
-        board's clock; a TOO_LATE refusal is raised, not retried). Raises PlanningError
-        (nothing sent) or the link's Nak."""
+        it; the Plan sent. Raises PlanningError (nothing sent) or the link's Nak."""
         for attempt in range(TOO_LATE_RETRIES + 1):
             tel = self.link.last_telemetry
             if tel is None:
                 tel = self.link.next_telemetry(timeout=2.0)
             lead_us = (LEAD_TICKS * self.tick_us
                        + (self.latency + 2 * self.work_s * (1 + attempt)) * self.rate * 1e6)
-            if at_us is None:
-                at = self._unwrap(self._board_now_us(tel)) + int(lead_us)
-            else:
-                at = self._unwrap(int(at_us))
+            at = self._unwrap(self._board_now_us(tel)) + int(lead_us)
             if self.sent is not None and at < self.sent.end_us:
                 q0, dq0, ddq0 = self.sent.state_at(at)
             else:
@@ -152,7 +147,7 @@ class Replanner:
                 self.link.replace(at & 0xFFFFFFFF, d0, c0)
             except Exception as e:
                 status = getattr(e, "status", None)
-                if status == P.ST["TOO_LATE"] and attempt < TOO_LATE_RETRIES and at_us is None:
+                if status == P.ST["TOO_LATE"] and attempt < TOO_LATE_RETRIES:
                     continue
                 if status == P.ST["DISCONTINUOUS"]:
                     self.sent = None    # the board no longer runs our plan (a stop, a MOVE): from its reference next
