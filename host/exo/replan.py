@@ -24,6 +24,9 @@ from .planning import DEFAULT_TOLERANCE, LIMIT_MARGIN, SPEED_MARGIN, PlanningErr
 
 LEAD_TICKS = 3                    # ticks of margin beyond the latency and the host's own work
 LINK_LATENCY_S = 0.02             # s: one REPLACE frame at 115200 baud and its way through the OS
+# The instant must still be ahead when the board has checked the REPLACE: the lead covers this
+# many times the measured round trip (request to ACK), since a TOO_LATE costs a whole round trip.
+REPLY_MARGIN = 1.5
 # Durations tried, times the rest-to-rest estimate, shortest first: from a moving state a
 # longer one is not always easier (the curve carries the hand further along its velocity).
 DURATION_FACTORS = (0.7, 0.85, 1.0, 1.25, 1.6, 2.0, 2.6, 3.4)
@@ -111,6 +114,7 @@ class Replanner:
         self.tick_us = int(round(1e6 / link.info()["tick_hz"]))
         self.sent: SentPlan | None = None
         self.work_s = 0.05        # wall s the last replan took (its fit), kept as a running estimate
+        self.reply_s = self.latency   # wall s from a REPLACE to its reply, a running estimate
 
     def _board_now_us(self, tel: dict) -> int:
         return int(tel["t_us"] + (time.monotonic() - tel["host_time"]) * self.rate * 1e6)
@@ -129,8 +133,9 @@ class Replanner:
             tel = self.link.last_telemetry
             if tel is None:
                 tel = self.link.next_telemetry(timeout=2.0)
+            reach_s = max(self.latency, REPLY_MARGIN * self.reply_s)
             lead_us = (LEAD_TICKS * self.tick_us
-                       + (self.latency + 2 * self.work_s * (1 + attempt)) * self.rate * 1e6)
+                       + (reach_s + 2 * self.work_s * (1 + attempt)) * self.rate * 1e6)
             at = self._unwrap(self._board_now_us(tel)) + int(lead_us)
             if self.sent is not None and at < self.sent.end_us:
                 q0, dq0, ddq0 = self.sent.state_at(at)
@@ -143,6 +148,7 @@ class Replanner:
             plan = hand_replan(self.arm, q0, dq0, ddq0, p1, duration, self.tolerance)
             self.work_s = 0.5 * self.work_s + 0.5 * (time.monotonic() - started)
             (d0, c0), rest = plan.segments[0], plan.segments[1:]
+            sent_at = time.monotonic()
             try:
                 self.link.replace(at & 0xFFFFFFFF, d0, c0)
             except Exception as e:
@@ -152,6 +158,8 @@ class Replanner:
                 if status == P.ST["DISCONTINUOUS"]:
                     self.sent = None    # the board no longer runs our plan (a stop, a MOVE): from its reference next
                 raise
+            finally:
+                self.reply_s = 0.5 * self.reply_s + 0.5 * (time.monotonic() - sent_at)
             self.sent = SentPlan(at, list(plan.segments))
             if rest:
                 self.link.send_plan(rest, start=False)
