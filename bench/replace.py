@@ -1,21 +1,25 @@
 """Host segment replacement on the real firmware in simavr (issue 18, item 3).
 
-One simavr session (exo.avrsim, UART trace on), 3 joints, tick_hz 1000,
-telemetry at 100 Hz, 115200 baud, the harness at real time (speed 1: the
-host's own work, its fits and its way through the OS, costs board time as it
-would against a real board). exo.replan.Replanner streams hand targets
-(seeded, within a few cm of the start) as Cartesian minimum-jerk replans,
-each one REPLACE plus the SEGMENTs that finish it.
+One simavr session (exo.avrsim, UART trace on), 3 joints, telemetry at
+100 Hz, 115200 baud, the harness at real time (speed 1: the host's own work,
+its fits and its way through the OS, costs board time as it would against a
+real board). exo.replan.Replanner streams seeded hand targets (where joint
+angles within a few degrees of the start put the hand) as Cartesian
+minimum-jerk replans, each one REPLACE plus the SEGMENTs that finish it.
 
-1. Late ticks: one replan every 50 ms of board time (20 Hz) for STREAM_S
-   board seconds; TELEMETRY.overruns over the run, FAULT events.
-2. Throughput: replans back to back (the next as soon as the last one's
-   frames are acknowledged) for THROUGHPUT_S board seconds: replacement
-   segments accepted (REPLACE and its SEGMENTs) per board second, with where
-   the time went (the line, the board's replies, the host).
+1. Throughput, at the default tick: replans back to back (the next as soon
+   as the last one's frames are acknowledged) for THROUGHPUT_S board
+   seconds: replacement segments accepted (REPLACE and its SEGMENTs) per
+   board second, with where the time went (the line, the board's replies,
+   the host).
+2. Late ticks, at tick_hz 1000: one replan every 50 ms of board time (20 Hz)
+   for STREAM_S board seconds; TELEMETRY.overruns over the run, FAULT events.
 3. Latency: REPLACE request to ACK over both, from the harness's UART trace
    (cycle of the request's closing delimiter to the cycle of the reply's
-   first byte)."""
+   first byte).
+
+Alone: python bench/replace.py (about half a minute; it is wall-clock bound,
+so run it on an idle machine)."""
 from __future__ import annotations
 
 import sys
@@ -27,14 +31,14 @@ import numpy as np
 sys.path.insert(0, str(Path(__file__).resolve().parent))
 from common import Result, Spec, ensure_build  # noqa: E402
 
-TICK_HZ = 1000
+TICK_HZ = 1000           # the late-tick run's rate (the throughput run keeps the default)
 TELEMETRY_HZ = 100
 STREAM_HZ = 20
 STREAM_S = 10.0           # board s of the 20 Hz stream
 THROUGHPUT_S = 10.0       # board s of back-to-back replans
 SPEED = 1.0               # simulated s per wall s
 START_DEG = (-28.6, 40.1, 57.3)   # the hand well off the shoulder-rotation axis
-TARGET_BOX_M = 0.03       # targets within +- this of the start hand position, per axis
+TARGET_BOX_RAD = 0.05     # hand targets where joints within +- this of the start put it
 BAUD = 115200
 WIRE_BITS = 11            # bits simavr's UART spends on each byte
 HOST_TIMEOUT_MS = 5000
@@ -74,9 +78,9 @@ class Counter:
         return out
 
 
-def _targets(p0: np.ndarray, rng) -> "iter":
+def _targets(arm, q0: np.ndarray, rng) -> "iter":
     while True:
-        yield p0 + rng.uniform(-TARGET_BOX_M, TARGET_BOX_M, 3)
+        yield arm.fk(q0 + rng.uniform(-TARGET_BOX_RAD, TARGET_BOX_RAD, 3))
 
 
 def _stream(lk, rp, targets, board_s: float, interval_s: float | None) -> dict:
@@ -120,18 +124,22 @@ def run_group(ctx: dict) -> dict[str, Result]:
         with Link(board.port, heartbeat=0.04) as lk:
             lk.wait_telemetry(lambda t: t["state"] == 1, WALL)
             lk.param_set("host_timeout_ms", HOST_TIMEOUT_MS)
-            lk.param_set("tick_hz", TICK_HZ)
             lk.param_set("telemetry_hz", TELEMETRY_HZ)
-            lk.hello()                                       # INFO with the new rates
             lk.on_event(lambda e: faults.append(P.fault_names(e["faults"])) if e["kind"] == FAULT_EVENT else None)
             q0 = np.array(lk.wait_telemetry(lambda t: t["state"] == 1, WALL)["q_ref"])
-            targets = _targets(arm.fk(q0), rng)
-            rp = Replanner(lk, arm, rate=SPEED)
+            targets = _targets(arm, q0, rng)
             counter = Counter(lk)
-            late = _stream(lk, rp, targets, STREAM_S, 1.0 / STREAM_HZ)
-            late["requests"] = {f"{k[0]} {k[1]}": v for k, v in counter.take().items()}
-            fast = _stream(lk, rp, targets, THROUGHPUT_S, None)
+            fast = _stream(lk, Replanner(lk, arm, rate=SPEED), targets, THROUGHPUT_S, None)
             fast["requests"] = {f"{k[0]} {k[1]}": v for k, v in counter.take().items()}
+            fast["tick_hz"] = lk.info()["tick_hz"]
+            lk.stop()
+            lk.wait_telemetry(lambda t: t["state"] in (1, 5), WALL)
+            lk.param_set("tick_hz", TICK_HZ)
+            lk.hello()                                       # INFO with the new rate
+            lk.wait_telemetry(lambda t: t["state"] == 1, WALL)   # the reference after it
+            counter.take()
+            late = _stream(lk, Replanner(lk, arm, rate=SPEED), targets, STREAM_S, 1.0 / STREAM_HZ)
+            late["requests"] = {f"{k[0]} {k[1]}": v for k, v in counter.take().items()}
             lk.stop()
             lk.wait_telemetry(lambda t: t["state"] in (1, 5), WALL)
         board.command("quit")
@@ -139,33 +147,42 @@ def run_group(ctx: dict) -> dict[str, Result]:
     trace.unlink(missing_ok=True)
     lat = [ms for req, reply, ms in replies if req == "REPLACE" and reply == "ACK"]
     seg_lat = [ms for req, reply, ms in replies if req == "SEGMENT" and reply == "ACK"]
+    n_fast = fast["requests"].get("REPLACE ACK", 0)        # the throughput run's come first in the trace
+    fast_lat, fast_seg = lat[:n_fast], seg_lat[:fast["segments"] - fast["replans"]]
     res: dict[str, Result] = {}
     fault_text = f"; FAULTs: {faults}" if faults else "; no FAULT"
-    ctx["note"] = (f"The firmware ELF in simavr (exo.avrsim) at real time, 3 joints, tick_hz {TICK_HZ}, telemetry "
-                   f"{TELEMETRY_HZ} Hz, 115200 baud (simavr's UART: {WIRE_BITS} bits a byte); exo.replan.Replanner "
-                   f"streams seeded hand targets within ±{TARGET_BOX_M * 100:.0f} cm of the start as Cartesian "
-                   f"minimum-jerk replans, each a REPLACE and the SEGMENTs that finish it.")
+    ctx["note"] = (f"The firmware ELF in simavr (exo.avrsim) at real time, 3 joints, telemetry {TELEMETRY_HZ} Hz, "
+                   f"115200 baud (simavr's UART: {WIRE_BITS} bits a byte); exo.replan.Replanner streams seeded hand "
+                   f"targets (joints within ±{np.degrees(TARGET_BOX_RAD):.1f}° of the start) as Cartesian "
+                   f"minimum-jerk replans, each a REPLACE and the SEGMENTs that finish it; throughput at the "
+                   f"default tick ({fast['tick_hz']} Hz), late ticks at {TICK_HZ} Hz. Wall-clock bound: the "
+                   f"host's fits count.")
     res["replace_late_ticks"] = Result(
         late["overruns"], f"TELEMETRY.overruns over {late['span_s']:.1f} board s, one replan every "
-        f"{1000 // STREAM_HZ} ms of board time ({late['replans']} replans, {late['segments']} segments; "
-        f"requests {late['requests']}){fault_text}", detail=late)
+        f"{1000 // STREAM_HZ} ms of board time at tick_hz {TICK_HZ} ({late['replans']} replans, "
+        f"{late['segments']} segments, {late['skipped']} targets no replan reached; requests "
+        f"{late['requests']}){fault_text}", detail=late)
     if fast["span_s"] > 0 and fast["replans"]:
         per = fast["span_s"] / fast["replans"]
         seg_per = fast["segments"] / fast["replans"]
         line = (88 + 1 + (seg_per - 1) * (84 + 1) + 12 * seg_per) * WIRE_BITS / BAUD
-        board_ms = (np.median(lat) + (seg_per - 1) * np.median(seg_lat)) / 1e3 if lat and seg_lat else 0.0
+        board_ms = (np.median(fast_lat) + (seg_per - 1) * np.median(fast_seg)) / 1e3 if fast_lat and fast_seg \
+            else 0.0
         host = per - line - board_ms
         fast["per_replan_s"], fast["line_s"], fast["board_s"], fast["host_s"] = per, line, board_ms, host
         res["replace_throughput"] = Result(
             fast["segments"] / fast["span_s"],
             f"{fast['segments']} segments ({fast['replans']} replans, {seg_per:.2f} segments each) accepted in "
-            f"{fast['span_s']:.1f} board s, back to back; per replan {per * 1e3:.1f} ms: the line "
+            f"{fast['span_s']:.1f} board s at tick_hz {fast['tick_hz']}, back to back ({fast['skipped']} targets "
+            f"no replan reached, each a few fits lost); per replan {per * 1e3:.1f} ms: the line "
             f"{line * 1e3:.1f} ms (requests and ACKs), the board's replies {board_ms * 1e3:.1f} ms (trace "
-            f"medians), the host {host * 1e3:.1f} ms (its fit, median {fast['fit_s_median'] * 1e3:.1f} ms wall, "
+            f"medians of this run), the host {host * 1e3:.1f} ms (its fit, median {fast['fit_s_median'] * 1e3:.1f} ms wall, "
             f"and its way through the OS); requests {fast['requests']}; {fast['overruns']} late ticks"
             + fault_text, baseline="issue 18: ~20 segments a second (SEGMENT checked in 43.7 ms)", detail=fast)
     if lat:
-        how = (f"{len(lat)} REPLACEs acknowledged over both runs, tick_hz {TICK_HZ}, telemetry {TELEMETRY_HZ} Hz "
+        how = (f"{len(lat)} REPLACEs acknowledged over both runs (ticks at {fast['tick_hz']} and {TICK_HZ} Hz; "
+               f"at {TICK_HZ} Hz median {np.median(lat[n_fast:]) if lat[n_fast:] else float('nan'):.2f} ms), "
+               f"telemetry {TELEMETRY_HZ} Hz "
                f"(an ACK can wait behind a telemetry frame); harness UART trace cycles at 16 MHz; SEGMENT in the "
                f"same runs median {np.median(seg_lat):.2f} ms, worst {max(seg_lat):.2f} ms ({len(seg_lat)})"
                if seg_lat else f"{len(lat)} REPLACEs")

@@ -137,6 +137,9 @@ class Replanner:
             lead_us = (LEAD_TICKS * self.tick_us
                        + (reach_s + 2 * self.work_s * (1 + attempt)) * self.rate * 1e6)
             at = self._unwrap(self._board_now_us(tel)) + int(lead_us)
+            if self.sent is not None:
+                # not before the last switch: up to there the board runs a plan the host no longer keeps
+                at = max(at, self.sent.t0_us)
             if self.sent is not None and at < self.sent.end_us:
                 q0, dq0, ddq0 = self.sent.state_at(at)
             else:
