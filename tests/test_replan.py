@@ -2,13 +2,15 @@
 whole C core: after each switch the board's reference hand path stays within
 0.1 mm of the minimum-jerk curve from the hand's state at the switch to the
 new target, and the reference never jumps."""
+import time
+
 import numpy as np
 import pytest
 
 from cbuild import load_core
 from exo.fitting import hermite_coeffs, poly_eval
 from exo.kinematics import Exo3
-from exo.replan import SentPlan, hand_replan, hand_state
+from exo.replan import Replanner, SentPlan, hand_replan, hand_state
 from protocol_harness import Board, IDLE, N
 
 FX_TOL = 2e-6      # m: the board's fixed-point reference (2^-24 rad) through the arm's lever
@@ -90,3 +92,37 @@ def test_streamed_hand_replans_follow_the_minimum_jerk_curve(ready):
     assert np.all(np.abs(np.diff(qs, axis=0)) <= vmax * b.period * 1e-6 * 1.001)
     assert np.linalg.norm(arm.fk(b.qref()) - targets[-1]) < 2e-3
     assert b.s.state == IDLE and not b.events(2)
+
+
+class FakeLink:
+    """Records what a Replanner sends; the board's clock stands still at t_us."""
+
+    def __init__(self, q, t_us: int = 1_000_000) -> None:
+        self.last_telemetry = {"t_us": t_us, "q_ref": list(q), "host_time": time.monotonic()}
+        self.sent = []
+
+    def info(self):
+        return {"tick_hz": 200}
+
+    def replace(self, t_us, d, c):
+        self.sent.append(("REPLACE", t_us, d))
+
+    def send_plan(self, segments, start=True):
+        self.sent += [("SEGMENT", None, d) for d, _ in segments]
+
+
+def test_a_shorter_lead_never_switches_before_the_last_switch():
+    """Up to the last switch the board runs the plan before it, which the host no
+    longer keeps: an instant there would be planned from the wrong state."""
+    arm = Exo3()
+    q = np.array([-0.5, 0.7, 1.0])
+    lk = FakeLink(q)
+    rp = Replanner(lk, arm)
+    rp.work_s = rp.reply_s = 0.2             # a slow round trip: a long lead
+    rp.send(arm.fk(q) + [0.01, 0.0, 0.0])
+    first = lk.sent[0][1]
+    rp.work_s = rp.reply_s = 0.0             # now a short one: the lead alone would go before it
+    rp.send(arm.fk(q) + [0.0, 0.01, 0.0])
+    replaces = [t for kind, t, _ in lk.sent if kind == "REPLACE"]
+    assert len(replaces) == 2 and first > lk.last_telemetry["t_us"] + 500_000
+    assert replaces[1] == first
