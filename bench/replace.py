@@ -89,6 +89,7 @@ def _stream(lk, rp, targets, board_s: float, interval_s: float | None) -> dict:
     t0 = lk.wait_telemetry(lambda t: True, WALL)
     over0 = t0["overruns"]
     sent = segs = skipped = 0
+    skipped_s = 0.0          # wall s spent on targets no replan reached (their fits)
     work = []
     slot = t0["t_us"]
     while lk.last_telemetry["t_us"] - t0["t_us"] < board_s * 1e6:
@@ -96,16 +97,18 @@ def _stream(lk, rp, targets, board_s: float, interval_s: float | None) -> dict:
             slot += int(interval_s * 1e6)
             lk.wait_telemetry(lambda t: t["t_us"] >= slot, WALL)
         p = next(targets)
+        started = time.monotonic()
         try:
             plan = rp.send(p)
         except PlanningError:
             skipped += 1
+            skipped_s += time.monotonic() - started
             continue
         work.append(rp.work_s)
         sent += 1
         segs += len(plan.segments)
     t1 = lk.wait_telemetry(lambda t: True, WALL)
-    return {"replans": sent, "segments": segs, "skipped": skipped, "span_s": (t1["t_us"] - t0["t_us"]) / 1e6,
+    return {"replans": sent, "segments": segs, "skipped": skipped, "skipped_s": skipped_s, "span_s": (t1["t_us"] - t0["t_us"]) / 1e6,
             "overruns": t1["overruns"] - over0, "fit_s_median": float(np.median(work)) if work else None,
             "state_end": t1["state"]}
 
@@ -176,8 +179,9 @@ def run_group(ctx: dict) -> dict[str, Result]:
             f"{fast['span_s']:.1f} board s at tick_hz {fast['tick_hz']}, back to back ({fast['skipped']} targets "
             f"no replan reached, each a few fits lost); per replan {per * 1e3:.1f} ms: the line "
             f"{line * 1e3:.1f} ms (requests and ACKs), the board's replies {board_ms * 1e3:.1f} ms (trace "
-            f"medians of this run), the host {host * 1e3:.1f} ms (its fit, median {fast['fit_s_median'] * 1e3:.1f} ms wall, "
-            f"and its way through the OS); requests {fast['requests']}; {fast['overruns']} late ticks"
+            f"medians of this run), the host {host * 1e3:.1f} ms (its fit, median {fast['fit_s_median'] * 1e3:.1f} ms "
+            f"wall; the fits of targets no replan reached, {fast['skipped_s'] * SPEED / fast['replans'] * 1e3:.1f} ms; "
+            f"its way through the OS); requests {fast['requests']}; {fast['overruns']} late ticks"
             + fault_text, baseline="issue 18: ~20 segments a second (SEGMENT checked in 43.7 ms)", detail=fast)
     if lat:
         how = (f"{len(lat)} REPLACEs acknowledged over both runs (ticks at {fast['tick_hz']} and {TICK_HZ} Hz; "
