@@ -163,13 +163,28 @@ def test_streamed_hand_replans_follow_the_minimum_jerk_curve_on_the_firmware():
         t_end = lk.last_telemetry["t_us"]
         lk.stop()
 
+        # a switch from rest: the curve is the straight line to the target
+        tel = lk.wait_telemetry(lambda t: t["state"] == IDLE, WALL)
+        q_stop = np.array(tel["q_ref"])       # rounded: within the continuity tolerance of the board's
+        p_far = arm.fk(q_stop + [0.08, 0.0, 0.0])   # shoulder rotation alone: an arc if planned in joints
+        rest_plan = [(d, np.asarray(c, float)) for d, c in hand_replan(arm, q_stop, np.zeros(3), np.zeros(3),
+                                                                       p_far).segments]
+        at_rest = tel["t_us"] + 300_000
+        lk.replace(at_rest, *rest_plan[0])
+        for d, c in rest_plan[1:]:
+            lk.segment(d, c)
+        rest_window = int(sum(d for d, _ in rest_plan) * 1e6) + 200_000   # to the end, at rest
+        wait_board(lk, at_rest + rest_window)
+
     # the board ran the host's plans: the reference at every frame, within the telemetry's rounding
     bounds = [s[0] for s in switches[1:]] + [t_end + 1]
     # a frame's t_us is micros() when its tick started, late by up to the stretch a request ran
     # before yielding; the reference is the plan at the tick's own instant, on the period grid
     phase = float(np.median([r[0] % period for r in rows]))
-    run = [(int(round((t - phase) / period) * period + phase), q, state, over) for t, q, state, over in rows
-           if switches[0][0] - 200_000 <= t <= t_end]
+
+    def on_grid(t):
+        return int(round((t - phase) / period) * period + phase)
+    run = [(on_grid(t), q, state, over) for t, q, state, over in rows if switches[0][0] - 200_000 <= t <= t_end]
     assert len(run) > 0.9 * (t_end - switches[0][0] + 200_000) / 10_000   # telemetry at 100 Hz throughout
     worst_q = 0.0
     for t, q, state, _ in run:
@@ -214,7 +229,21 @@ def test_streamed_hand_replans_follow_the_minimum_jerk_curve_on_the_firmware():
         d = arm.fk(q) - p_rest
         allow = rounding_allowance(arm, q, plan_state(segs0, at0, t)[1])
         assert np.linalg.norm(d - line * (d @ line)) <= TOLERANCE_M + allow
+    p_stop = arm.fk(q_stop)
+    line = (p_far - p_stop) / np.linalg.norm(p_far - p_stop)
+    T = sum(d for d, _ in rest_plan)
+    from_rest = [(on_grid(t), q) for t, q, _, _ in rows if at_rest < t <= at_rest + rest_window]
+    assert len(from_rest) > 0.9 * rest_window / 10_000
+    for t, q in from_rest:
+        d = arm.fk(q) - p_stop
+        allow = rounding_allowance(arm, q, plan_state(rest_plan, at_rest, t)[1])
+        assert np.linalg.norm(d - line * (d @ line)) <= TOLERANCE_M + allow, f"{t} us off the line"
+        want = min_jerk_curve(p_stop, np.zeros(3), np.zeros(3), p_far, T, (t - at_rest) * 1e-6)
+        assert np.linalg.norm(arm.fk(q) - want) <= TOLERANCE_M + allow, f"{t} us off the minimum-jerk line"
+    assert np.linalg.norm(arm.fk(from_rest[-1][1]) - p_far) <= TOLERANCE_M + allow   # and arrived
+    assert rows[-1][2] == IDLE
+
     # no FAULT, no late tick; the refusals changed nothing (the reference above followed the plan to t_end)
     assert not faults, faults
-    assert all(state != FAULT for _, _, state, _ in run)
-    assert run[-1][3] == run[0][3], f"{run[-1][3] - run[0][3]} late ticks"
+    assert all(state != FAULT for _, _, state, _ in rows)
+    assert rows[-1][3] == run[0][3], f"{rows[-1][3] - run[0][3]} late ticks"
