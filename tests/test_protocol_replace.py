@@ -236,3 +236,24 @@ def test_instant_passed_during_the_check_is_too_late(ready):
     assert b.lib.planner_depth() == 1 and b.s.state == MOVING
     for t, q in run(b, 20):
         np.testing.assert_allclose(q, plan_state(seg, (t - t0) * 1e-6)[0], atol=TOL_Q)
+
+
+def test_refusals_at_rest_keep_the_queue_and_move_nothing(ready):
+    """At rest an accepted REPLACE drops what is queued and not started; a refused one
+    (the instant passed, a start that does not join) keeps it, and nothing moves."""
+    b = ready
+    q0 = b.qref()
+    queued = mj_segment(list(q0), list(q0 + [0.01, 0.0, 0.005]), 1.0)
+    assert b.request("SEGMENT", **queued).name == "ACK"
+    away = mj_segment(list(q0), list(q0 + [0.0, 0.01, 0.0]), 1.0)
+    expect_nak(b, "REPLACE", "TOO_LATE", t_us=b.s.now_us, **away)
+    off = mj_segment(list(q0 + [0.0, 0.0, 5e-4]), list(q0 + [0.0, 0.01, 0.0]), 1.0)
+    expect_nak(b, "REPLACE", "DISCONTINUOUS", bad_joint=2, t_us=b.s.now_us + 4 * b.period, **off)
+    for _ in range(40):
+        b.tick()
+        assert np.array_equal(b.qref(), q0) and b.s.state == IDLE
+    assert b.lib.planner_depth() == 1
+    # the queued segment is intact: START runs it to its end
+    assert b.request("START").name == "ACK"
+    run(b, int(1.0e6 / b.period) + 5)
+    np.testing.assert_allclose(b.qref(), q0 + [0.01, 0.0, 0.005], atol=TOL_Q)
