@@ -14,9 +14,9 @@ minimum-jerk replans, each one REPLACE plus the SEGMENTs that finish it.
    the host).
 2. Late ticks, at tick_hz 1000: one replan every 50 ms of board time (20 Hz)
    for STREAM_S board seconds; TELEMETRY.overruns over the run, FAULT events.
-3. Latency: REPLACE request to ACK over both, from the harness's UART trace
-   (cycle of the request's closing delimiter to the cycle of the reply's
-   first byte).
+3. Latency: REPLACE request to ACK in the throughput run (the 1 kHz run's in
+   words), from the harness's UART trace (cycle of the request's closing
+   delimiter to the cycle of the reply's first byte).
 
 Alone: python bench/replace.py (about half a minute; it is wall-clock bound,
 so run it on an idle machine)."""
@@ -50,8 +50,8 @@ FIGURES = {
                                "115200 baud, telemetry at 100 Hz", "segments/s", (">=", 50), fmt="{:.1f}"),
     "replace_late_ticks": Spec("Late ticks at 1 kHz (3 joints) while streaming replacements at 20 Hz", "ticks",
                                ("<=", 0), fmt="{:.0f}"),
-    "replace_ack_median": Spec("REPLACE request to ACK, 3 joints, median", "ms", fmt="{:.2f}"),
-    "replace_ack_worst": Spec("REPLACE request to ACK, 3 joints, worst", "ms", fmt="{:.2f}"),
+    "replace_ack_median": Spec("REPLACE request to ACK, 3 joints, default tick, median", "ms", fmt="{:.2f}"),
+    "replace_ack_worst": Spec("REPLACE request to ACK, 3 joints, default tick, worst", "ms", fmt="{:.2f}"),
 }
 
 
@@ -183,15 +183,17 @@ def run_group(ctx: dict) -> dict[str, Result]:
             f"wall; the fits of targets no replan reached, {fast['skipped_s'] * SPEED / fast['replans'] * 1e3:.1f} ms; "
             f"its way through the OS); requests {fast['requests']}; {fast['overruns']} late ticks"
             + fault_text, baseline="issue 18: ~20 segments a second (SEGMENT checked in 43.7 ms)", detail=fast)
-    if lat:
-        how = (f"{len(lat)} REPLACEs acknowledged over both runs (ticks at {fast['tick_hz']} and {TICK_HZ} Hz; "
-               f"at {TICK_HZ} Hz median {np.median(lat[n_fast:]) if lat[n_fast:] else float('nan'):.2f} ms), "
-               f"telemetry {TELEMETRY_HZ} Hz "
-               f"(an ACK can wait behind a telemetry frame); harness UART trace cycles at 16 MHz; SEGMENT in the "
-               f"same runs median {np.median(seg_lat):.2f} ms, worst {max(seg_lat):.2f} ms ({len(seg_lat)})"
-               if seg_lat else f"{len(lat)} REPLACEs")
-        res["replace_ack_median"] = Result(float(np.median(lat)), how, detail={"replace_ms": lat})
-        res["replace_ack_worst"] = Result(max(lat), how)
+    if fast_lat:
+        slow = lat[n_fast:]
+        how = (f"{len(fast_lat)} REPLACEs acknowledged in the throughput run, tick_hz {fast['tick_hz']}, telemetry "
+               f"{TELEMETRY_HZ} Hz (an ACK can wait behind a telemetry frame); harness UART trace cycles at 16 MHz; "
+               f"SEGMENT in the same run median {np.median(fast_seg):.2f} ms, worst {max(fast_seg):.2f} ms "
+               f"({len(fast_seg)})" if fast_seg else f"{len(fast_lat)} REPLACEs")
+        if slow:
+            how += (f"; at tick_hz {TICK_HZ} (the late-tick run) median {np.median(slow):.2f} ms, worst "
+                    f"{max(slow):.2f} ms ({len(slow)})")
+        res["replace_ack_median"] = Result(float(np.median(fast_lat)), how, detail={"replace_ms": lat})
+        res["replace_ack_worst"] = Result(max(fast_lat), how)
     return res
 
 
