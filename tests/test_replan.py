@@ -126,3 +126,27 @@ def test_a_shorter_lead_never_switches_before_the_last_switch():
     replaces = [t for kind, t, _ in lk.sent if kind == "REPLACE"]
     assert len(replaces) == 2 and first > lk.last_telemetry["t_us"] + 500_000
     assert replaces[1] == first
+
+
+def test_the_lead_covers_the_measured_replace_round_trip():
+    """A slow REPLACE round trip lengthens the lead of the next: its instant must still
+    be ahead once the board has checked it (a TOO_LATE costs a whole round trip)."""
+    arm = Exo3()
+    q = np.array([-0.5, 0.7, 1.0])
+    lk = FakeLink(q)
+    slow = 0.2                                # s each REPLACE takes to be answered
+    replace = lk.replace
+
+    def slow_replace(t_us, d, c):
+        time.sleep(slow)
+        replace(t_us, d, c)
+    lk.replace = slow_replace
+    rp = Replanner(lk, arm)
+    rp.send(arm.fk(q) + [0.01, 0.0, 0.0])
+    assert rp.reply_s >= slow / 2            # the running estimate moved halfway towards it
+    lk.sent.clear()
+    rp.sent = None                           # the second from rest too: only the lead differs
+    reply_s = rp.reply_s
+    t_ask = lk.last_telemetry["t_us"] + (time.monotonic() - lk.last_telemetry["host_time"]) * 1e6
+    rp.send(arm.fk(q) + [0.0, 0.01, 0.0])
+    assert lk.sent[0][1] - t_ask >= 1.5 * reply_s * 1e6
