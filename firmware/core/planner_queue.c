@@ -10,6 +10,7 @@
 #include "plan.h"
 #include "board_stop.h"
 #include "status.h"
+#include "yield.h"
 
 #define REPLACE_MAX_AHEAD_US 10000000L   /* us: the farthest instant a replacement may name */
 
@@ -181,8 +182,12 @@ uint8_t planner_replace(int32_t ahead_us, const segment_t *s, uint8_t *bad_joint
             from.v[j] = from.a[j] = 0;
         }
     }
+    /* yields between the stages too: the state's last joint, the continuity
+     * test and the check's time conversion would together overrun a 1 kHz tick */
+    core_yield();
     if (st == ST_OK)
         st = joins(s, &from, bad_joint);
+    core_yield();
     if (st == ST_OK)
         st = trajectory_check(s, plan.tick_us, &d, &end, 0, bad_joint);
     const uint8_t changed = plan_work_end(&mark);
