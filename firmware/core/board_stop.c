@@ -1,23 +1,33 @@
 /* The smooth stops the board builds itself: a STOP, a fault's stop, the stop
  * when a stream runs dry (board_stop.h), and the abort that freezes the
  * reference where no stop fits. */
+#include <math.h>
+#include <string.h>
 #include "board_stop.h"
 #include "plan.h"
+#include "fixed.h"
+#include "fixed_product.h"
 #include "joint_config.h"
 #include "quintic.h"
 #include "settings.h"
 #include "yield.h"
+
+#define STOP_TRIES 6          /* stop_time, stop_time / 2, ... stop_time / 32 */
+#define STOP_MIN_TIME 0.01f   /* s: stop_time below this counts as this */
+#define STOP_SPEED_SLACK 1.00001f   /* the speed bound's relative slack (segment-check.md) */
+#define STOP_LIMIT_MARGIN 8   /* mantissa units a fast stop keeps inside the limits: the
+                                 tick's evaluation rounds by a few */
 
 /* The stop follows q(s) = q0 + V0 (s - s^3 + s^4/2) + A0 (s^2/2 - 2s^3/3 + s^4/4)
  * (normalised V0 = v0 T, A0 = a0 T^2): the quintic from (q0, v0, a0) to rest
  * at q0 + V0/2 + A0/12. Both terms are monotone in s, with speeds
  * V0 (1-s)^2 (1+2s) and A0 s (1-s)^2 <= 4/27 A0, so the whole-segment check
  * is exact and cheap (a stop must not stall the loop). Near a limit, shorter
- * stops travel less. */
+ * stops travel less. (The integer build below bounds the speed more tightly.) */
 uint8_t board_stop_build(const real_t q0[], const real_t v0[], const real_t a0[])
 {
-    real_t t = settings.stop_time > 0.01f ? settings.stop_time : 0.01f;
-    for (int i = 0; i < 6; i++, t *= 0.5f) {
+    real_t t = settings.stop_time > STOP_MIN_TIME ? settings.stop_time : STOP_MIN_TIME;
+    for (int i = 0; i < STOP_TRIES; i++, t *= 0.5f) {
         if (t * 1e6f < (real_t)plan.tick_us)
             break;
         uint8_t ok = 1;
@@ -29,7 +39,7 @@ uint8_t board_stop_build(const real_t q0[], const real_t v0[], const real_t a0[]
             const real_t lo = q0[j] + (dv < 0 ? dv : 0) + (da < 0 ? da : 0);
             const real_t hi = q0[j] + (dv > 0 ? dv : 0) + (da > 0 ? da : 0);
             const real_t vpk = REAL_ABS(v0[j]) + REAL_ABS(a0[j]) * t * (4.0f / 27.0f);
-            if (lo < c->q_min || hi > c->q_max || vpk > c->v_max * 1.00001f) {
+            if (lo < c->q_min || hi > c->q_max || vpk > c->v_max * STOP_SPEED_SLACK) {
                 ok = 0;
                 break;   /* this t fails: on to the shorter one */
             }
@@ -47,6 +57,282 @@ uint8_t board_stop_build(const real_t q0[], const real_t v0[], const real_t a0[]
     return 0;
 }
 
+
+/* ---- the same stop in integers, from the tick's own numbers ----
+ *
+ * In the mantissa units of its exponent e (fixed.h: 2^(e - 28) rad) the stop
+ * of duration T is
+ *     m = [Q, 2 v, 6 a, -2 v - 8 a, v + 3 a, 0],
+ * q(s) = Q + 2 v (s - s^3 + s^4/2) + 12 a (s^2/2 - 2 s^3/3 + s^4/4), with
+ * 2 v = v0 T and 12 a = a0 T^2 rounded to integers: the float stop's
+ * polynomial, with the same exact bounds. Position: both terms are monotone,
+ * so q lies between Q + min(0, v) + min(0, a) and Q + max(0, v) + max(0, a);
+ * speed: speed_within. Both are compared in integers with the
+ * limits, rounded towards refusal. The time bases and speed bounds of the
+ * few durations are prepared once per parameter change (planner_prepare);
+ * the stop itself only multiplies, shifts and compares. */
+
+typedef struct {
+    real_t duration, inv_us;
+    uint32_t dur_us, vk, tk;
+    uint8_t tb;
+    int8_t vz;
+} stop_time_t;
+
+/* The configuration the integer stops were prepared from, and what they
+ * need of it. */
+static struct {
+    uint8_t ready;
+    real_t stop_time, q_min[CORE_JOINTS], q_max[CORE_JOINTS], v_max[CORE_JOINTS];
+    uint32_t t0k;                                     /* the first duration, T0 = t0k * 2^(t0z - 32) s */
+    int8_t t0z;
+    stop_time_t time[STOP_TRIES];                     /* T0 / 2^i as a slot's time base */
+    int32_t q_lo[CORE_JOINTS], q_hi[CORE_JOINTS];     /* limits, fixed.h, rounded inwards */
+    uint32_t v_lim[STOP_TRIES][CORE_JOINTS];          /* v_max T0 / 2^i, fixed.h rad, rounded down */
+} prep;
+
+/* Whether x and y are the same number, bit for bit (cheaper than a float
+ * comparison on the AVR). */
+static uint8_t same(const real_t *x, const real_t *y)
+{
+    if (sizeof(real_t) == sizeof(uint32_t)) {
+        uint32_t a, b;
+        memcpy(&a, x, sizeof a);
+        memcpy(&b, y, sizeof b);
+        return a == b;
+    }
+    return !memcmp(x, y, sizeof *x);
+}
+
+/* Whether prep was made from the configuration as it is now. */
+static uint8_t prep_current(void)
+{
+    if (!prep.ready || !same(&prep.stop_time, &settings.stop_time))
+        return 0;
+    for (uint8_t j = 0; j < CORE_JOINTS; j++) {
+        const joint_config_t *c = &joint_cfg[j];
+        if (!same(&prep.q_min[j], &c->q_min) || !same(&prep.q_max[j], &c->q_max) || !same(&prep.v_max[j], &c->v_max))
+            return 0;
+    }
+    return 1;
+}
+
+void planner_prepare(void)
+{
+    if (prep_current())
+        return;
+    prep.ready = 0;   /* a stop in a tick run meanwhile takes the float build */
+    slot_t d;
+    real_t t = settings.stop_time > STOP_MIN_TIME ? settings.stop_time : STOP_MIN_TIME;
+    int z = 0;
+    const real_t f = frexp(t, &z);   /* t = f 2^z, f in [0.5, 1) */
+    prep.t0k = (uint32_t)ldexp(f, 32);
+    prep.t0z = (int8_t)z;
+    for (uint8_t i = 0; i < STOP_TRIES; i++, t *= 0.5f) {
+        core_yield();
+        trajectory_convert_time(&d, t);
+        stop_time_t *s = &prep.time[i];
+        s->duration = d.duration;
+        s->inv_us = d.inv_us;
+        s->dur_us = d.dur_us;
+        s->vk = d.vk;
+        s->tk = d.tk;
+        s->tb = d.tb;
+        s->vz = d.vz;
+        for (uint8_t j = 0; j < CORE_JOINTS; j++)
+            prep.v_lim[i][j] = (uint32_t)ldexp(joint_cfg[j].v_max * STOP_SPEED_SLACK * t, FX_BITS);
+    }
+    for (uint8_t j = 0; j < CORE_JOINTS; j++) {
+        const joint_config_t *c = &joint_cfg[j];
+        prep.q_lo[j] = fx_from_real(c->q_min) + 1;   /* fx_from_real rounds to nearest */
+        prep.q_hi[j] = fx_from_real(c->q_max) - 1;
+        prep.q_min[j] = c->q_min;
+        prep.q_max[j] = c->q_max;
+        prep.v_max[j] = c->v_max;
+    }
+    prep.stop_time = settings.stop_time;
+    prep.ready = 1;
+}
+
+/* The number of bits of x (0 for 0), a byte at a time. */
+static uint8_t bit_length(uint32_t x)
+{
+    uint8_t n = 0;
+    while (x >> 8) {
+        x >>= 8;
+        n += 8;
+    }
+    for (uint8_t b = (uint8_t)x; b; b >>= 1)
+        n++;
+    return n;
+}
+
+/* x 2^z, rounded to nearest; callers keep a left shift from overflowing */
+static int32_t shift_round(int32_t x, int8_t z)
+{
+    if (z >= 0)
+        return (int32_t)((uint32_t)x << z);
+    if (z < -30)
+        return 0;
+    return (int32_t)((x + (1L << (-z - 1))) >> -z);
+}
+
+static uint32_t magnitude(int32_t x)
+{
+    return x < 0 ? 0u - (uint32_t)x : (uint32_t)x;
+}
+
+/* Whether the stop's largest |dq/ds| = |V (1-s)^2 (1+2s) + A s (1-s)^2| is
+ * at most lim, from |V| and |A| (integers below 2^30). Opposed (braking) it
+ * is at most the larger of |V| and 4/27 |A|. Of the same sign its exact
+ * value is 4 (3V + A)^3 / (27 (2V + A)^2), at most V + 4/27 A, and at most
+ * V + A^2 / (12 V): the difference of the two, times 27 (2V + A)^2 / V^3, is
+ * 5 e^3 + 9/4 e^4 >= 0 for e = A / V. The last is evaluated in float only
+ * when the others do not settle it (a stop from near the speed bound, still
+ * accelerating), with its rounding (a few units in 2^-24) bounded above. */
+static uint8_t speed_within(uint32_t v, uint32_t a, uint8_t same_sign, uint32_t lim)
+{
+    const uint32_t a27 = (a >> 3) + (a >> 6) + (a >> 7) + 3;   /* > 4/27 a: 0.1484 > 0.1481 */
+    if (!same_sign)
+        return v <= lim && a27 <= lim;
+    if (v + a27 <= lim)
+        return 1;
+    if (v == 0 || v > lim)
+        return 0;
+    const real_t r = (real_t)a * (real_t)a / (12 * (real_t)v);
+    return (real_t)v + r * 1.0001f + 2 <= (real_t)lim;
+}
+
+/* What a joint's stop is made of, in its mantissa units (2^(e - 28) rad):
+ * position q, v = v0 T / 2 and a = a0 T^2 / 12 of the duration tried. */
+typedef struct {
+    int32_t q, v, a;
+    int8_t e;
+} stop_joint_t;
+
+/* The stop's time ratio, once per stop: T0 / T_s = r 2^(t0z + vz - 28) for
+ * slot s, and r2 = (r^2 / 2^32) * 2/3 (the 1/12 of a, times 8). */
+static uint32_t ratio_squared(const slot_t *s)
+{
+    const uint32_t r = fx_mulhi_u(prep.t0k, s->vk);
+    return fx_mulhi_u(fx_mulhi_u(r, r), 2863311531UL);   /* 2/3 * 2^32 */
+}
+
+/* Joint j's stop figures for the first duration T0 from the state q, v
+ * (fixed.h) and d2 = (d^2q/dtau^2) / 8 of slot s at the instant, in s's
+ * mantissa units (exponent es, velocity exponent vzs); r2: ratio_squared.
+ * 0 where the stop would need an exponent beyond fx_mantissas' range. */
+static uint8_t stop_joint(stop_joint_t *o, int32_t q, int32_t v, int32_t d2, int8_t es, int8_t vzs,
+                          uint32_t r2)
+{
+    /* v0 T0 / 2 = X 2^(sv - e) and a0 T0^2 / 12 = Y 2^(sa - e), in units 2^(e - 28):
+     * a0 T0^2 = 8 d2 (T0 / T_s)^2 2^(es - e) */
+    const int32_t x = fx_mulhi(v, prep.t0k), y = fx_mulhi(d2, r2);
+    const int8_t sv = (int8_t)(prep.t0z + 3), sa = (int8_t)(2 * prep.t0z + 2 * vzs + es + 8);
+    /* e so that |q| < 2^26, |v| < 2^24 and |a| < 2^22: the mantissas' sum
+     * (|q| + 5 |v| + 17 |a|) stays below 2^28 */
+    int8_t e = 4;
+    const int8_t ev = (int8_t)(bit_length(magnitude(x)) + sv - 24);
+    const int8_t ea = (int8_t)(bit_length(magnitude(y)) + sa - 22);
+    const int8_t eq = (int8_t)(bit_length(magnitude(q)) - 22);
+    if (ev > e) e = ev;
+    if (ea > e) e = ea;
+    if (eq > e) e = eq;
+    if (e > 20)
+        return 0;
+    o->e = e;
+    o->q = shift_round(q, (int8_t)(4 - e));
+    o->v = shift_round(x, (int8_t)(sv - e));
+    o->a = shift_round(y, (int8_t)(sa - e));
+    return 1;
+}
+
+/* The longest prepared duration whose stop from figures o (for T0) keeps
+ * every joint inside its limits and under its speed bound, built into
+ * plan.queue[0] and run. 0 when none fits. */
+static uint8_t stop_run(stop_joint_t o[])
+{
+    int32_t q_lo[CORE_JOINTS], q_hi[CORE_JOINTS];
+    for (uint8_t j = 0; j < CORE_JOINTS; j++) {
+        /* limits in the joint's units, rounded inwards, less the evaluation's margin */
+        const int8_t z = (int8_t)(o[j].e - 4);
+        q_lo[j] = (z ? -((-prep.q_lo[j]) >> z) : prep.q_lo[j]) + STOP_LIMIT_MARGIN;
+        q_hi[j] = (z ? prep.q_hi[j] >> z : prep.q_hi[j]) - STOP_LIMIT_MARGIN;
+    }
+    for (uint8_t i = 0; i < STOP_TRIES; i++) {
+        const stop_time_t *tm = &prep.time[i];
+        if (tm->dur_us < plan.tick_us)
+            break;
+        if (i > 0)
+            for (uint8_t j = 0; j < CORE_JOINTS; j++) {
+                o[j].v >>= 1;   /* half the duration: v0 T / 2 halves, a0 T^2 / 12 quarters */
+                o[j].a >>= 2;
+            }
+        uint8_t j = 0;
+        for (; j < CORE_JOINTS; j++) {
+            const int32_t v = o[j].v, a = o[j].a;
+            const int32_t lo = o[j].q + (v < 0 ? v : 0) + (a < 0 ? a : 0);
+            const int32_t hi = o[j].q + (v > 0 ? v : 0) + (a > 0 ? a : 0);
+            const uint8_t z = (uint8_t)(o[j].e - 4);
+            const uint32_t lim = z ? prep.v_lim[i][j] >> z : prep.v_lim[i][j];
+            if (lo < q_lo[j] || hi > q_hi[j] || !speed_within(2 * magnitude(v), 12 * magnitude(a), (v < 0) == (a < 0), lim))
+                break;
+        }
+        if (j < CORE_JOINTS)
+            continue;   /* this duration fails: on to the shorter one */
+        slot_t *d = plan.queue;
+        d->duration = tm->duration;
+        d->inv_us = tm->inv_us;
+        d->dur_us = tm->dur_us;
+        d->vk = tm->vk;
+        d->tk = tm->tk;
+        d->tb = tm->tb;
+        d->vz = tm->vz;
+        d->rest_end = 1;
+        for (j = 0; j < CORE_JOINTS; j++) {
+            const int32_t v = o[j].v, a = o[j].a;
+            int32_t *m = d->m[j];
+            m[0] = o[j].q;
+            m[1] = 2 * v;
+            m[2] = 6 * a;
+            m[3] = -2 * v - 8 * a;
+            m[4] = v + 3 * a;
+            m[5] = 0;
+            d->e[j] = o[j].e;
+        }
+        plan_run(d, 0, PLAN_STOPPING);
+        return 1;
+    }
+    return 0;
+}
+
+/* The normalised second derivative / 8 of joint j of slot s at t (tau 2^32),
+ * s's mantissa units: Horner on k (k - 1) m[k] / 8. */
+static int32_t second_derivative(const slot_t *s, uint8_t j, uint32_t t)
+{
+    const int32_t *m = s->m[j];
+    int32_t p = (5 * m[5]) >> 1;
+    p = fx_times(p, t) + ((3 * m[4]) >> 1);
+    p = fx_times(p, t) + ((3 * m[3]) >> 2);
+    return fx_times(p, t) + (m[2] >> 2);
+}
+
+/* The smooth stop in integers from the reference (the tick's fx_q, fx_v) on
+ * the running slot. 0 when none fits or prep is stale. */
+static uint8_t stop_fast(void)
+{
+    if (plan.count == 0 || !prep_current())
+        return 0;
+    const slot_t *s = &plan.queue[plan.head];
+    const uint32_t t = trajectory_tau(s, plan.seg_us);
+    const uint32_t r2 = ratio_squared(s);
+    stop_joint_t o[CORE_JOINTS];
+    for (uint8_t j = 0; j < CORE_JOINTS; j++)
+        if (!stop_joint(&o[j], plan.fx_q[j], plan.fx_v[j], second_derivative(s, j, t), s->e[j], s->vz, r2))
+            return 0;
+    return stop_run(o);
+}
+
 void planner_abort(void)
 {
     plan_drop();
@@ -59,6 +345,9 @@ void planner_stop(void)
         planner_abort();
         return;
     }
+    if (stop_fast())
+        return;
+    /* the float build: where the prepared figures are stale or none fits */
     plan_ref_accel();
     const joint_state_t *r = plan_ref();
     if (board_stop_build(r->q, r->v, r->a)) {
@@ -71,9 +360,25 @@ void planner_stop(void)
     }
 }
 
-void board_stop_when_dry(void)
+void board_stop_when_dry(const slot_t *s)
 {
-    plan_ref_set(&plan.tail);
-    plan.mode = PLAN_RUNNING;   /* planner_stop builds a stop only from a moving mode */
+    /* the state at s's end, tau = 1: q = sum m, q' = sum k m, q'' / 8 = sum k (k - 1) m / 8 */
+    stop_joint_t o[CORE_JOINTS];
+    uint8_t fast = prep_current();
+    const uint32_t r2 = fast ? ratio_squared(s) : 0;
+    for (uint8_t j = 0; j < CORE_JOINTS; j++) {
+        const int32_t *m = s->m[j];
+        const int32_t d1 = m[1] + 2 * m[2] + 3 * m[3] + 4 * m[4] + 5 * m[5];
+        const int32_t d2 = (m[2] >> 2) + ((3 * m[3]) >> 2) + ((3 * m[4]) >> 1) + ((5 * m[5]) >> 1);
+        plan.fx_q[j] = trajectory_end_q(s, j);
+        plan.fx_v[j] = shift_round(fx_mulhi(d1, s->vk), (int8_t)(s->vz + s->e[j]));
+        if (fast && !stop_joint(&o[j], plan.fx_q[j], plan.fx_v[j], d2, s->e[j], s->vz, r2))
+            fast = 0;
+    }
+    plan.floats_stale = 1;
+    plan.mode = PLAN_RUNNING;   /* a stop is built only from a moving mode */
+    if (fast && stop_run(o))
+        return;
+    plan_ref_set(&plan.tail);   /* the float build, from the tail's end state */
     planner_stop();
 }

@@ -5,7 +5,7 @@
 #define BOARD_STOP_H
 
 #include <stdint.h>
-#include "core_config.h"
+#include "trajectory.h"
 
 /* Build in plan.scratch the smooth stop from the state (q0, v0, a0), the
  * longest of stop_time, stop_time / 2, ... (down to one tick) that keeps
@@ -14,7 +14,8 @@
 uint8_t board_stop_build(const real_t q0[], const real_t v0[], const real_t a0[]);
 
 /* The queue ran dry while moving (a stream that fell behind): stop smoothly
- * from the end state of the segment that just ended, the queue's tail. */
-void board_stop_when_dry(void);
+ * from the end state of slot s, the segment that just ended (the queue's
+ * tail), in integers where the prepared figures allow (planner_prepare). */
+void board_stop_when_dry(const slot_t *s);
 
 #endif

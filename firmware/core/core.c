@@ -165,6 +165,7 @@ void core_rx(const uint8_t *data, size_t len, uint32_t now_us)
      * letting a due tick run between joints */
     yield_allow(1);
     core_config_derive();
+    planner_prepare();
     yield_allow(-1);
 }
 

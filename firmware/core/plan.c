@@ -73,7 +73,8 @@ void plan_run(const slot_t *d, const joint_state_t *end, uint8_t mode)
     plan.count = 1;
     if (d != plan.queue)
         plan.queue[0] = *d;
-    plan.tail = *end;
+    if (end)
+        plan.tail = *end;
     plan.seg_us = 0;
     plan.mode = mode;
 }

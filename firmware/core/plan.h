@@ -52,7 +52,9 @@ void plan_ref_accel(void);
 uint8_t plan_moving(void);
 /* The queue's slot n places after head. */
 slot_t *plan_slot(uint8_t n);
-/* Make d (converted, with its end state) the only segment and run it in mode. */
+/* Make d (converted, with its end state) the only segment and run it in
+ * mode. end NULL: a stop, which leaves the tail as it was (nothing is
+ * appended to a stop, nor replaced in one, so nothing reads it). */
 void plan_run(const slot_t *d, const joint_state_t *end, uint8_t mode);
 /* Drop everything, rest at the reference position. */
 void plan_drop(void);

@@ -32,6 +32,12 @@ enum planner_mode {
  * (segments shorter than one period are refused). */
 void planner_init(const real_t q0[CORE_JOINTS], uint32_t tick_us);
 
+/* Prepare what the board's smooth stops take from the configuration (limits,
+ * speeds, stop_time), so that a stop is built in integers in a few thousand
+ * cycles; call between ticks after the configuration changed (lets due ticks
+ * run). A stop before that is built the slower way, in float. */
+void planner_prepare(void);
+
 /* Queue a host segment; it must start where the queue ends (position,
  * velocity, acceleration). Returns a status_code; *bad_joint names the joint. */
 uint8_t planner_append(const segment_t *s, uint8_t *bad_joint);

@@ -21,6 +21,7 @@ void planner_init(const real_t q0[CORE_JOINTS], uint32_t period_us)
     plan.mode = PLAN_IDLE;
     plan.done = 0;
     plan_ref_rest(q0);
+    planner_prepare();
 }
 
 void planner_rebase(const real_t q[CORE_JOINTS])
@@ -255,7 +256,7 @@ static void segment_finished(void)
         plan.done = 1;
         return;
     }
-    board_stop_when_dry();
+    board_stop_when_dry(s);
 }
 
 void planner_step(uint32_t dt_us, int32_t q[CORE_JOINTS], int32_t v[CORE_JOINTS])
