@@ -86,6 +86,8 @@ static struct {
     real_t stop_time, q_min[CORE_JOINTS], q_max[CORE_JOINTS], v_max[CORE_JOINTS];
     uint32_t t0k;                                     /* the first duration, T0 = t0k * 2^(t0z - 32) s */
     int8_t t0z;
+    uint32_t t0k2;                                    /* (t0k^2 / 2^32) * 2/3 (ratio_squared) */
+    uint32_t x_big;                                   /* 2^(25 - t0z): v0 T0 / 2 from here on needs e > 4 */
     stop_time_t time[STOP_TRIES];                     /* T0 / 2^i as a slot's time base */
     int32_t q_lo[CORE_JOINTS], q_hi[CORE_JOINTS];     /* limits, fixed.h, rounded inwards */
     uint32_t v_lim[STOP_TRIES][CORE_JOINTS];          /* v_max T0 / 2^i, fixed.h rad, rounded down */
@@ -128,6 +130,8 @@ void planner_prepare(void)
     const real_t f = frexp(t, &z);   /* t = f 2^z, f in [0.5, 1) */
     prep.t0k = (uint32_t)ldexp(f, 32);
     prep.t0z = (int8_t)z;
+    prep.t0k2 = fx_mulhi_u(fx_mulhi_u(prep.t0k, prep.t0k), 2863311531UL);   /* 2/3 * 2^32 */
+    prep.x_big = 25 - z < 32 ? 1UL << (25 - z) : 0xFFFFFFFFUL;
     for (uint8_t i = 0; i < STOP_TRIES; i++, t *= 0.5f) {
         core_yield();
         trajectory_convert_time(&d, t);
@@ -168,7 +172,7 @@ static uint8_t bit_length(uint32_t x)
 }
 
 /* x 2^z, rounded to nearest; callers keep a left shift from overflowing */
-static int32_t shift_round(int32_t x, int8_t z)
+static inline int32_t shift_round(int32_t x, int8_t z)
 {
     if (z >= 0)
         return (int32_t)((uint32_t)x << z);
@@ -182,25 +186,43 @@ static uint32_t magnitude(int32_t x)
     return x < 0 ? 0u - (uint32_t)x : (uint32_t)x;
 }
 
-/* Whether the stop's largest |dq/ds| = |V (1-s)^2 (1+2s) + A s (1-s)^2| is
- * at most lim, from |V| and |A| (integers below 2^30). Opposed (braking) it
- * is at most the larger of |V| and 4/27 |A|. Of the same sign its exact
- * value is 4 (3V + A)^3 / (27 (2V + A)^2), at most V + 4/27 A, and at most
- * V + A^2 / (12 V): the difference of the two, times 27 (2V + A)^2 / V^3, is
- * 5 e^3 + 9/4 e^4 >= 0 for e = A / V. The last is evaluated in float only
- * when the others do not settle it (a stop from near the speed bound, still
- * accelerating), with its rounding (a few units in 2^-24) bounded above. */
-static uint8_t speed_within(uint32_t v, uint32_t a, uint8_t same_sign, uint32_t lim)
+/* At least 4/27 x: 0.1484 > 0.1481. */
+static uint32_t four27(uint32_t x)
 {
-    const uint32_t a27 = (a >> 3) + (a >> 6) + (a >> 7) + 3;   /* > 4/27 a: 0.1484 > 0.1481 */
-    if (!same_sign)
-        return v <= lim && a27 <= lim;
-    if (v + a27 <= lim)
+    return (x >> 3) + (x >> 6) + (x >> 7) + 3;
+}
+
+/* Whether the stop's largest |dq/ds| = |V (1-s)^2 (1+2s) + A s (1-s)^2| is
+ * at most lim, from |V| and |A| (below 2^30). Opposed (braking) it is at
+ * most the larger of |V| and 4/27 (|A| - 2 |V|): where the sum is negative
+ * its size is (1-s)^2 (|A| s - |V| (1 + 2s)) <= (|A| - 2|V|) s (1-s)^2. Of the same sign its exact value is
+ * 4 (3V + A)^3 / (27 (2V + A)^2), which is at most V + 4/27 A and at most
+ * V + A^2 / (12 V): the difference of the two, times 27 (2V + A)^2 / V^3, is
+ * 5 e^3 + 9/4 e^4 >= 0 for e = A / V. The last settles a stop from near the
+ * speed bound, still accelerating; with A < V it is bounded above in
+ * integers as V + (A / 256 + 1) (f + 1) / 12 + 1, f = floor(256 A / V). */
+static inline uint8_t speed_within(uint32_t v, uint32_t a, uint8_t same_sign, uint32_t lim)
+{
+    if (!same_sign) {
+        const uint32_t over = a > 2 * v ? a - 2 * v : 0;
+        return v <= lim && four27(over) <= lim;
+    }
+    if (v + four27(a) <= lim)
         return 1;
-    if (v == 0 || v > lim)
+    if (a >= v || v > lim)
         return 0;
-    const real_t r = (real_t)a * (real_t)a / (12 * (real_t)v);
-    return (real_t)v + r * 1.0001f + 2 <= (real_t)lim;
+    uint32_t r = a;
+    uint16_t f = 0;
+    for (uint8_t i = 0; i < 8; i++) {   /* f = floor(256 a / v) by long division */
+        r <<= 1;
+        f <<= 1;
+        if (r >= v) {
+            r -= v;
+            f |= 1;
+        }
+    }
+    const uint32_t extra = fx_mulhi_u(((a >> 8) + 1) * (uint32_t)(f + 1), 357913942UL) + 2;   /* / 12, up */
+    return v + extra <= lim;
 }
 
 /* What a joint's stop is made of, in its mantissa units (2^(e - 28) rad):
@@ -211,33 +233,37 @@ typedef struct {
 } stop_joint_t;
 
 /* The stop's time ratio, once per stop: T0 / T_s = r 2^(t0z + vz - 28) for
- * slot s, and r2 = (r^2 / 2^32) * 2/3 (the 1/12 of a, times 8). */
+ * slot s (r = t0k vk / 2^32), and r2 = (r^2 / 2^32) * 2/3 (the 1/12 of a,
+ * times 8), from t0k2 = (t0k^2 / 2^32) * 2/3. */
 static uint32_t ratio_squared(const slot_t *s)
 {
-    const uint32_t r = fx_mulhi_u(prep.t0k, s->vk);
-    return fx_mulhi_u(fx_mulhi_u(r, r), 2863311531UL);   /* 2/3 * 2^32 */
+    return fx_mulhi_u(prep.t0k2, fx_mulhi_u(s->vk, s->vk));
 }
 
 /* Joint j's stop figures for the first duration T0 from the state q, v
  * (fixed.h) and d2 = (d^2q/dtau^2) / 8 of slot s at the instant, in s's
  * mantissa units (exponent es, velocity exponent vzs); r2: ratio_squared.
  * 0 where the stop would need an exponent beyond fx_mantissas' range. */
-static uint8_t stop_joint(stop_joint_t *o, int32_t q, int32_t v, int32_t d2, int8_t es, int8_t vzs,
+static inline uint8_t stop_joint(stop_joint_t *o, int32_t q, int32_t v, int32_t d2, int8_t es, int8_t vzs,
                           uint32_t r2)
 {
     /* v0 T0 / 2 = X 2^(sv - e) and a0 T0^2 / 12 = Y 2^(sa - e), in units 2^(e - 28):
      * a0 T0^2 = 8 d2 (T0 / T_s)^2 2^(es - e) */
-    const int32_t x = fx_mulhi(v, prep.t0k), y = fx_mulhi(d2, r2);
+    const int32_t x = fx_times(v, prep.t0k), y = fx_times(d2, r2);
     const int8_t sv = (int8_t)(prep.t0z + 3), sa = (int8_t)(2 * prep.t0z + 2 * vzs + es + 8);
     /* e so that |q| < 2^26, |v| < 2^24 and |a| < 2^22: the mantissas' sum
      * (|q| + 5 |v| + 17 |a|) stays below 2^28 */
     int8_t e = 4;
-    const int8_t ev = (int8_t)(bit_length(magnitude(x)) + sv - 24);
     const int8_t ea = (int8_t)(bit_length(magnitude(y)) + sa - 22);
-    const int8_t eq = (int8_t)(bit_length(magnitude(q)) - 22);
-    if (ev > e) e = ev;
     if (ea > e) e = ea;
-    if (eq > e) e = eq;
+    if (magnitude(x) >= prep.x_big) {   /* rare: the bit length needed only then */
+        const int8_t ev = (int8_t)(bit_length(magnitude(x)) + sv - 24);
+        if (ev > e) e = ev;
+    }
+    if (magnitude(q) >= (1UL << 26)) {
+        const int8_t eq = (int8_t)(bit_length(magnitude(q)) - 22);
+        if (eq > e) e = eq;
+    }
     if (e > 20)
         return 0;
     o->e = e;
@@ -252,13 +278,6 @@ static uint8_t stop_joint(stop_joint_t *o, int32_t q, int32_t v, int32_t d2, int
  * plan.queue[0] and run. 0 when none fits. */
 static uint8_t stop_run(stop_joint_t o[])
 {
-    int32_t q_lo[CORE_JOINTS], q_hi[CORE_JOINTS];
-    for (uint8_t j = 0; j < CORE_JOINTS; j++) {
-        /* limits in the joint's units, rounded inwards, less the evaluation's margin */
-        const int8_t z = (int8_t)(o[j].e - 4);
-        q_lo[j] = (z ? -((-prep.q_lo[j]) >> z) : prep.q_lo[j]) + STOP_LIMIT_MARGIN;
-        q_hi[j] = (z ? prep.q_hi[j] >> z : prep.q_hi[j]) - STOP_LIMIT_MARGIN;
-    }
     for (uint8_t i = 0; i < STOP_TRIES; i++) {
         const stop_time_t *tm = &prep.time[i];
         if (tm->dur_us < plan.tick_us)
@@ -273,9 +292,12 @@ static uint8_t stop_run(stop_joint_t o[])
             const int32_t v = o[j].v, a = o[j].a;
             const int32_t lo = o[j].q + (v < 0 ? v : 0) + (a < 0 ? a : 0);
             const int32_t hi = o[j].q + (v > 0 ? v : 0) + (a > 0 ? a : 0);
+            /* the limits in the joint's units, rounded inwards, less the evaluation's margin */
             const uint8_t z = (uint8_t)(o[j].e - 4);
+            const int32_t q_lo = (z ? -((-prep.q_lo[j]) >> z) : prep.q_lo[j]) + STOP_LIMIT_MARGIN;
+            const int32_t q_hi = (z ? prep.q_hi[j] >> z : prep.q_hi[j]) - STOP_LIMIT_MARGIN;
             const uint32_t lim = z ? prep.v_lim[i][j] >> z : prep.v_lim[i][j];
-            if (lo < q_lo[j] || hi > q_hi[j] || !speed_within(2 * magnitude(v), 12 * magnitude(a), (v < 0) == (a < 0), lim))
+            if (lo < q_lo || hi > q_hi || !speed_within(magnitude(v) << 1, (magnitude(a) << 3) + (magnitude(a) << 2), (v < 0) == (a < 0), lim))
                 break;
         }
         if (j < CORE_JOINTS)
@@ -292,11 +314,12 @@ static uint8_t stop_run(stop_joint_t o[])
         for (j = 0; j < CORE_JOINTS; j++) {
             const int32_t v = o[j].v, a = o[j].a;
             int32_t *m = d->m[j];
+            const int32_t v2 = v + v, a2 = a + a;   /* shifts and adds, not products */
             m[0] = o[j].q;
-            m[1] = 2 * v;
-            m[2] = 6 * a;
-            m[3] = -2 * v - 8 * a;
-            m[4] = v + 3 * a;
+            m[1] = v2;
+            m[2] = a2 + a2 + a2;
+            m[3] = -v2 - ((a2 + a2) + (a2 + a2));
+            m[4] = v + a2 + a;
             m[5] = 0;
             d->e[j] = o[j].e;
         }
@@ -306,15 +329,21 @@ static uint8_t stop_run(stop_joint_t o[])
     return 0;
 }
 
-/* The normalised second derivative / 8 of joint j of slot s at t (tau 2^32),
- * s's mantissa units: Horner on k (k - 1) m[k] / 8. */
-static int32_t second_derivative(const slot_t *s, uint8_t j, uint32_t t)
+/* 3 x and 5 x by shifts and adds (avr-gcc calls a library for the product) */
+static inline int32_t times3(int32_t x) { return (int32_t)((uint32_t)x << 1) + x; }
+static inline int32_t times5(int32_t x) { return (int32_t)((uint32_t)x << 2) + x; }
+
+/* The normalised second derivative / 8 of joint j of slot s at t (tau
+ * 2^16), s's mantissa units: Horner on k (k - 1) m[k] / 8. (The stop's
+ * starting acceleration needs no more of tau; its bounds are checked on the
+ * stop as built.) */
+static inline int32_t second_derivative(const slot_t *s, uint8_t j, uint16_t t)
 {
     const int32_t *m = s->m[j];
-    int32_t p = (5 * m[5]) >> 1;
-    p = fx_times(p, t) + ((3 * m[4]) >> 1);
-    p = fx_times(p, t) + ((3 * m[3]) >> 2);
-    return fx_times(p, t) + (m[2] >> 2);
+    int32_t p = times5(m[5]) >> 1;
+    p = fx_times_16(p, t) + (times3(m[4]) >> 1);
+    p = fx_times_16(p, t) + (times3(m[3]) >> 2);
+    return fx_times_16(p, t) + (m[2] >> 2);
 }
 
 /* The smooth stop in integers from the reference (the tick's fx_q, fx_v) on
@@ -324,7 +353,7 @@ static uint8_t stop_fast(void)
     if (plan.count == 0 || !prep_current())
         return 0;
     const slot_t *s = &plan.queue[plan.head];
-    const uint32_t t = trajectory_tau(s, plan.seg_us);
+    const uint16_t t = (uint16_t)(trajectory_tau(s, plan.seg_us) >> 16);
     const uint32_t r2 = ratio_squared(s);
     stop_joint_t o[CORE_JOINTS];
     for (uint8_t j = 0; j < CORE_JOINTS; j++)
@@ -368,8 +397,8 @@ void board_stop_when_dry(const slot_t *s)
     const uint32_t r2 = fast ? ratio_squared(s) : 0;
     for (uint8_t j = 0; j < CORE_JOINTS; j++) {
         const int32_t *m = s->m[j];
-        const int32_t d1 = m[1] + 2 * m[2] + 3 * m[3] + 4 * m[4] + 5 * m[5];
-        const int32_t d2 = (m[2] >> 2) + ((3 * m[3]) >> 2) + ((3 * m[4]) >> 1) + ((5 * m[5]) >> 1);
+        const int32_t d1 = m[1] + (m[2] << 1) + times3(m[3]) + (m[4] << 2) + times5(m[5]);
+        const int32_t d2 = (m[2] >> 2) + (times3(m[3]) >> 2) + (times3(m[4]) >> 1) + (times5(m[5]) >> 1);
         plan.fx_q[j] = trajectory_end_q(s, j);
         plan.fx_v[j] = shift_round(fx_mulhi(d1, s->vk), (int8_t)(s->vz + s->e[j]));
         if (fast && !stop_joint(&o[j], plan.fx_q[j], plan.fx_v[j], d2, s->e[j], s->vz, r2))
