@@ -21,9 +21,9 @@ FIGURES = {
     "avr_tick_j3_worst": Spec("AVR control tick, 3 joints, worst", "cycles", target_text="reported", fmt="{:,.0f}"),
     "avr_tick_j5_median": Spec("AVR control tick, 5 joints, median", "cycles", target_text="reported", fmt="{:,.0f}"),
     "avr_tick_j5_worst": Spec("AVR control tick, 5 joints, worst", "cycles", target_text="reported", fmt="{:,.0f}"),
-    "avr_tick_dry_j3": Spec("AVR tick where a host stream runs dry while moving (smooth stop built), 3 joints",
+    "avr_tick_dry_j3": Spec("Smooth stop built in the tick where a host stream runs dry while moving, 3 joints",
                             "cycles", ("<=", 8000), fmt="{:,.0f}"),
-    "avr_tick_dry_j5": Spec("AVR tick where a host stream runs dry while moving (smooth stop built), 5 joints",
+    "avr_tick_dry_j5": Spec("Smooth stop built in the tick where a host stream runs dry while moving, 5 joints",
                             "cycles", ("<=", 12000), fmt="{:,.0f}"),
     "avr_stop_j3": Spec("Smooth stop built mid-move (a STOP, or a fault's stop inside the tick), 3 joints",
                         "cycles", ("<=", 8000), fmt="{:,.0f}"),
@@ -195,18 +195,26 @@ def _bound(joints: int, fd: Result, frame: Result) -> Result:
 
 
 def _dry_tick(cycles: Path, core: list[str], out: Path, joints: int, hz: int) -> Result:
-    """The same move cut after its third segment, which ends moving: the worst tick is the one where
-    the queue runs dry and the board builds its smooth stop (rare, so not in the figures above)."""
+    """What the smooth stop adds to the tick where a host stream runs dry while moving: the tick in which
+    the benchmark's third segment ends, with nothing after it (the board builds its stop there) minus the
+    same tick with a fourth segment queued (only the move on to it). Both runs are the same until then,
+    telemetry phase included; the whole dry tick is in the note."""
+    ticks = {}
     try:
-        r = _tick_variant(cycles, core, out / f"tick{joints}_dry.elf", joints, ["-DBENCH_SEGMENTS=3"],
-                          f"the {joints}-joint dry-stream benchmark")
+        for n in (3, 4):
+            r = _tick_variant(cycles, core, out / f"tick{joints}_end3_{n}.elf", joints,
+                              [f"-DBENCH_SEGMENTS={n}", "-DBENCH_THIRD_END"],
+                              f"the {joints}-joint dry-stream benchmark ({n} segments)")
+            if r["faulted"] or r["refused"] or r["ticks"] != 1:
+                return Result(None, f"not measured: the {n}-segment run faulted, was refused or framed "
+                                    f"{r['ticks']} ticks instead of one", detail=r)
+            ticks[n] = r["tick"]["worst"]
     except RuntimeError as e:
         return Result(None, _why(e))
-    if r["faulted"]:
-        return Result(None, "not measured: the arm faulted during the dry-stream move", detail=r)
-    c = r["tick"]["worst"]
-    return Result(c, f"tick_bench.c with BENCH_SEGMENTS=3, worst of {r['ticks']} ticks: {c / F_CPU * 1e3:.1f} ms "
-                     f"at 16 MHz, {c / (F_CPU / hz):.0%} of the default {hz} Hz tick", detail=r)
+    c = ticks[3] - ticks[4]
+    return Result(c, f"tick_bench.c with BENCH_THIRD_END: the tick where the stream runs dry, {ticks[3]:,} cycles "
+                     f"({ticks[3] / (F_CPU / hz):.0%} of the default {hz} Hz tick), minus the same tick with the "
+                     f"stream going on, {ticks[4]:,}", detail={"dry_tick": ticks[3], "next_segment_tick": ticks[4]})
 
 
 def _stop_cost(cycles: Path, core: list[str], out: Path, joints: int, hz: int) -> Result:

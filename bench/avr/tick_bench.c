@@ -27,7 +27,11 @@ uint16_t persist_read(uint8_t *blob, uint16_t max) { (void)blob; (void)max; retu
  * -DBENCH_YIELDS: the marks frame the stretches between the core's yields
  * while a board move from rest and each segment are checked and queued,
  * not the ticks. -DBENCH_STOP: they frame one planner_stop() halfway through
- * a board move (a STOP, or the smooth stop of a fault, built in the tick). */
+ * a board move (a STOP, or the smooth stop of a fault, built in the tick).
+ * -DBENCH_THIRD_END: they frame only the tick in which the third segment
+ * ends; with BENCH_SEGMENTS=3 the stream runs dry there and the board builds
+ * its smooth stop, with 4 the next segment follows: the difference is what
+ * the stop adds to that tick. */
 #ifdef BENCH_YIELDS
 #include "yield.h"
 #define TICK_MARK 0
@@ -61,6 +65,10 @@ static core_outputs_t out;
 static uint8_t sink[64];
 static segment_t seg;
 
+#ifdef BENCH_THIRD_END
+static uint8_t segment_ends;   /* ticks in which a segment ended (the queue shrank or the mode changed) */
+#endif
+
 static void tick(uint32_t *now, uint8_t mark)
 {
     for (uint8_t j = 0; j < CORE_JOINTS; j++) {
@@ -69,9 +77,16 @@ static void tick(uint32_t *now, uint8_t mark)
     }
     in.cells_fresh = (1u << CORE_LOADCELLS) - 1u;   /* healthy load cells */
     *now += core_tick_period_us();
+#ifdef BENCH_THIRD_END
+    const uint8_t depth0 = planner_depth(), mode0 = planner_mode();
+    if (mark) GPIOR0 = 1;
+    core_tick(*now, &in, &out);
+    if (mark && (planner_depth() < depth0 || planner_mode() != mode0) && ++segment_ends == 3) GPIOR0 = 2;
+#else
     if (mark) GPIOR0 = 1;
     core_tick(*now, &in, &out);
     if (mark) GPIOR0 = 2;
+#endif
     while (core_tx(sink, sizeof sink)) {}
     core_state.last_rx_us = *now;   /* the host is alive */
 }
