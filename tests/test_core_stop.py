@@ -240,6 +240,61 @@ def test_the_stop_when_a_stream_runs_dry(m, span, v1, T):
         assert abs(a0 - a1) < 1e-3 * max(1.0, abs(a1))
 
 
+def run_dry(arm, T):
+    for _ in range(int(T / DT) + 2):
+        arm.step()
+        if arm.lib.planner_mode() != RUNNING:
+            return
+
+
+def test_the_stop_kept_ready_is_the_one_run_when_a_stream_runs_dry(m):
+    """The stop from a queued tail is built when the tail is queued, in the free slot after it: the
+    tick where the stream runs dry only switches to it (head moves to that slot)."""
+    arm, coeffs = moving_arm(m, [0.3, -0.2, 0.25], [0.3, -0.2, 0.2], 0.0, 1.0)
+    run_dry(arm, 1.0)
+    assert arm.lib.plan.head == 1            # the slot after the tail (slot 0)
+    c, T_stop, mant = arm.stop_slot()
+    assert integer_built(mant)
+    assert_stop_safe(arm, c, T_stop)
+
+
+def test_a_stop_kept_ready_for_an_old_configuration_is_not_used(m):
+    """stop_time changed (and prepared) after the tail was queued: the tick builds the stop afresh."""
+    arm, coeffs = moving_arm(m, [0.3, -0.2, 0.25], [0.3, -0.2, 0.2], 0.0, 1.0)
+    arm.lib.settings.stop_time = 0.3
+    arm.lib.planner_prepare()
+    run_dry(arm, 1.0)
+    c, T_stop, mant = arm.stop_slot()
+    assert arm.lib.plan.head == 0 and T_stop == pytest.approx(0.3) and integer_built(mant)
+    assert_stop_safe(arm, c, T_stop)
+
+
+def test_a_full_queue_has_no_stop_kept_ready_and_stops_all_the_same(m):
+    """With every slot taken there is nowhere to keep a stop: the tick builds it when the stream runs
+    dry, from the tail's end state, safe and continuous."""
+    arm = Arm(m)
+    n = arm.lib.planner_capacity()
+    T = 0.2
+    q, v = arm.q0.copy(), np.zeros(N)
+    pieces = []
+    for k in range(n):
+        q1, v1 = q + 0.3 * arm.vmax * T, 0.5 * arm.vmax
+        coeffs = [hermite5_ref(q[j], v[j], 0, q1[j], v1[j], 0, T) for j in range(N)]
+        assert arm.append(T, coeffs) == ST_OK
+        pieces.append(coeffs)
+        q, v = q1, v1
+    assert arm.lib.planner_depth() == n
+    assert arm.lib.planner_start() == ST_OK
+    run_dry(arm, n * T)
+    c, T_stop, mant = arm.stop_slot()
+    assert integer_built(mant)
+    assert_stop_safe(arm, c, T_stop)
+    for j in range(N):
+        q1, v1_, _ = quintic_ref(pieces[-1][j], T, 1.0)
+        q0, v0, _ = quintic_ref(c[j], T_stop, 0.0)
+        assert abs(q0 - q1) < 1e-6 and abs(v0 - v1_) < 1e-4 * arm.vmax[j]
+
+
 def test_a_changed_stop_time_takes_the_float_build_until_prepared(m):
     """The prepared figures follow the configuration: stale ones are never used (the float build
     runs, safe all the same), and planner_prepare brings the integer build back."""

@@ -82,7 +82,7 @@ typedef struct {
 /* The configuration the integer stops were prepared from, and what they
  * need of it. */
 static struct {
-    uint8_t ready;
+    uint8_t ready, gen;   /* gen: counts the preparations */
     real_t stop_time, q_min[CORE_JOINTS], q_max[CORE_JOINTS], v_max[CORE_JOINTS];
     uint32_t t0k;                                     /* the first duration, T0 = t0k * 2^(t0z - 32) s */
     int8_t t0z;
@@ -155,6 +155,7 @@ void planner_prepare(void)
         prep.v_max[j] = c->v_max;
     }
     prep.stop_time = settings.stop_time;
+    prep.gen++;
     prep.ready = 1;
 }
 
@@ -274,9 +275,9 @@ static inline uint8_t stop_joint(stop_joint_t *o, int32_t q, int32_t v, int32_t 
 }
 
 /* The longest prepared duration whose stop from figures o (for T0) keeps
- * every joint inside its limits and under its speed bound, built into
- * plan.queue[0] and run. 0 when none fits. */
-static uint8_t stop_run(stop_joint_t o[])
+ * every joint inside its limits and under its speed bound, built into d.
+ * 0 when none fits. */
+static uint8_t stop_fit(stop_joint_t o[], slot_t *d)
 {
     for (uint8_t i = 0; i < STOP_TRIES; i++) {
         const stop_time_t *tm = &prep.time[i];
@@ -302,7 +303,6 @@ static uint8_t stop_run(stop_joint_t o[])
         }
         if (j < CORE_JOINTS)
             continue;   /* this duration fails: on to the shorter one */
-        slot_t *d = plan.queue;
         d->duration = tm->duration;
         d->inv_us = tm->inv_us;
         d->dur_us = tm->dur_us;
@@ -323,7 +323,6 @@ static uint8_t stop_run(stop_joint_t o[])
             m[5] = 0;
             d->e[j] = o[j].e;
         }
-        plan_run(d, 0, PLAN_STOPPING);
         return 1;
     }
     return 0;
@@ -359,7 +358,55 @@ static uint8_t stop_fast(void)
     for (uint8_t j = 0; j < CORE_JOINTS; j++)
         if (!stop_joint(&o[j], plan.fx_q[j], plan.fx_v[j], second_derivative(s, j, t), s->e[j], s->vz, r2))
             return 0;
-    return stop_run(o);
+    if (!stop_fit(o, plan.queue))
+        return 0;
+    plan_run(plan.queue, 0, PLAN_STOPPING);
+    return 1;
+}
+
+/* The smooth stop in integers from the end of slot s (tau = 1), built into
+ * d (which may be s: s is read first). 0 when none fits or prep is stale. */
+static uint8_t stop_from_end(const slot_t *s, slot_t *d)
+{
+    if (!prep_current())
+        return 0;
+    /* q = sum m, q' = sum k m, q'' / 8 = sum k (k - 1) m / 8 */
+    const uint32_t r2 = ratio_squared(s);
+    stop_joint_t o[CORE_JOINTS];
+    for (uint8_t j = 0; j < CORE_JOINTS; j++) {
+        const int32_t *m = s->m[j];
+        const int32_t d1 = m[1] + (m[2] << 1) + times3(m[3]) + (m[4] << 2) + times5(m[5]);
+        const int32_t d2 = (m[2] >> 2) + (times3(m[3]) >> 2) + (times3(m[4]) >> 1) + (times5(m[5]) >> 1);
+        const int32_t v = shift_round(fx_mulhi(d1, s->vk), (int8_t)(s->vz + s->e[j]));
+        if (!stop_joint(&o[j], trajectory_end_q(s, j), v, d2, s->e[j], s->vz, r2))
+            return 0;
+    }
+    return stop_fit(o, d);
+}
+
+/* The stop kept ready for the queue's tail (board_stop_ready_tail): slot
+ * `slot` holds the stop from the end of slot `tail`, built for this queue
+ * (epoch), preparation (gen) and control period. */
+static struct {
+    uint8_t ready, slot, tail, epoch, gen;
+    uint32_t tick_us;
+} dry;
+
+void board_stop_ready_tail(void)
+{
+    dry.ready = 0;
+    if (plan.count == 0 || plan.count >= CORE_QUEUE_LEN)
+        return;   /* nothing to stop from, or no free slot to keep it in */
+    const uint8_t tail = (uint8_t)((plan.head + plan.count - 1) % CORE_QUEUE_LEN);
+    const uint8_t slot = (uint8_t)((tail + 1) % CORE_QUEUE_LEN);
+    if (plan.queue[tail].rest_end || !stop_from_end(&plan.queue[tail], &plan.queue[slot]))
+        return;   /* it ends at rest, or no integer stop fits: the tick builds its own */
+    dry.slot = slot;
+    dry.tail = tail;
+    dry.epoch = plan.epoch;
+    dry.gen = prep.gen;
+    dry.tick_us = plan.tick_us;
+    dry.ready = 1;
 }
 
 void planner_abort(void)
@@ -389,25 +436,20 @@ void planner_stop(void)
     }
 }
 
-void board_stop_when_dry(const slot_t *s)
+void board_stop_when_dry(uint8_t k)
 {
-    /* the state at s's end, tau = 1: q = sum m, q' = sum k m, q'' / 8 = sum k (k - 1) m / 8 */
-    stop_joint_t o[CORE_JOINTS];
-    uint8_t fast = prep_current();
-    const uint32_t r2 = fast ? ratio_squared(s) : 0;
-    for (uint8_t j = 0; j < CORE_JOINTS; j++) {
-        const int32_t *m = s->m[j];
-        const int32_t d1 = m[1] + (m[2] << 1) + times3(m[3]) + (m[4] << 2) + times5(m[5]);
-        const int32_t d2 = (m[2] >> 2) + (times3(m[3]) >> 2) + (times3(m[4]) >> 1) + (times5(m[5]) >> 1);
-        plan.fx_q[j] = trajectory_end_q(s, j);
-        plan.fx_v[j] = shift_round(fx_mulhi(d1, s->vk), (int8_t)(s->vz + s->e[j]));
-        if (fast && !stop_joint(&o[j], plan.fx_q[j], plan.fx_v[j], d2, s->e[j], s->vz, r2))
-            fast = 0;
-    }
-    plan.floats_stale = 1;
-    plan.mode = PLAN_RUNNING;   /* a stop is built only from a moving mode */
-    if (fast && stop_run(o))
+    /* the stop kept ready, if it is still the one for this queue's end */
+    if (dry.ready && dry.tail == k && dry.epoch == plan.epoch && dry.gen == prep.gen &&
+        dry.tick_us == plan.tick_us && prep_current()) {
+        dry.ready = 0;
+        plan_run_at(dry.slot, PLAN_STOPPING);
         return;
+    }
+    plan.mode = PLAN_RUNNING;   /* a stop is built only from a moving mode */
+    if (stop_from_end(&plan.queue[k], plan.queue)) {
+        plan_run(plan.queue, 0, PLAN_STOPPING);
+        return;
+    }
     plan_ref_set(&plan.tail);   /* the float build, from the tail's end state */
     planner_stop();
 }

@@ -14,8 +14,14 @@
 uint8_t board_stop_build(const real_t q0[], const real_t v0[], const real_t a0[]);
 
 /* The queue ran dry while moving (a stream that fell behind): stop smoothly
- * from the end state of slot s, the segment that just ended (the queue's
- * tail), in integers where the prepared figures allow (planner_prepare). */
-void board_stop_when_dry(const slot_t *s);
+ * from the end state of slot k, the segment that just ended (the queue's
+ * tail): with the stop kept ready for it where there is one, else built in
+ * integers here, else in float. */
+void board_stop_when_dry(uint8_t k);
+
+/* Keep ready the stop from the end of the queue's tail, in the free slot
+ * after it, so that the tick where a stream runs dry only switches to it.
+ * Call after the tail changed (an append, a replacement), between ticks. */
+void board_stop_ready_tail(void);
 
 #endif

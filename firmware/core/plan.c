@@ -79,6 +79,15 @@ void plan_run(const slot_t *d, const joint_state_t *end, uint8_t mode)
     plan.mode = mode;
 }
 
+void plan_run_at(uint8_t k, uint8_t mode)
+{
+    plan.epoch++;
+    plan.head = k;
+    plan.count = 1;
+    plan.seg_us = 0;
+    plan.mode = mode;
+}
+
 void plan_drop(void)
 {
     plan.epoch++;

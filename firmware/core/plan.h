@@ -56,6 +56,9 @@ slot_t *plan_slot(uint8_t n);
  * mode. end NULL: a stop, which leaves the tail as it was (nothing is
  * appended to a stop, nor replaced in one, so nothing reads it). */
 void plan_run(const slot_t *d, const joint_state_t *end, uint8_t mode);
+/* Make the slot at index k, a stop, the only segment and run it in mode
+ * (the tail stays as it was, as for plan_run's stops). */
+void plan_run_at(uint8_t k, uint8_t mode);
 /* Drop everything, rest at the reference position. */
 void plan_drop(void);
 

@@ -10,6 +10,7 @@
 #include "plan.h"
 #include "board_stop.h"
 #include "status.h"
+#include "yield.h"
 
 #define REPLACE_MAX_AHEAD_US 10000000L   /* us: the farthest instant a replacement may name */
 
@@ -66,6 +67,16 @@ static uint8_t joins(const segment_t *s, const joint_state_t *t, uint8_t *bad_jo
     return ST_OK;
 }
 
+/* The stop for when the stream runs dry at the new tail, built now, after
+ * a yield (due ticks first), so that the tick then only switches to it. */
+static void keep_stop_ready(void)
+{
+    yield_allow(1);
+    core_yield();
+    yield_allow(-1);
+    board_stop_ready_tail();
+}
+
 uint8_t planner_append(const segment_t *s, uint8_t *bad_joint)
 {
     if (plan.mode == PLAN_STOPPING)
@@ -98,6 +109,7 @@ uint8_t planner_append(const segment_t *s, uint8_t *bad_joint)
     *plan_slot(plan.count) = d;
     plan.tail = end;
     plan.count++;
+    keep_stop_ready();
     return ST_OK;
 }
 
@@ -221,6 +233,7 @@ uint8_t planner_replace(int32_t ahead_us, const segment_t *s, uint8_t *bad_joint
     plan.tail = end;
     plan.epoch++;
     plan.done = 0;
+    keep_stop_ready();
     return ST_OK;
 }
 
@@ -243,7 +256,8 @@ uint8_t planner_resume(void)
 /* The running segment ended: move on, or come to rest, or stop smoothly. */
 static void segment_finished(void)
 {
-    const slot_t *s = &plan.queue[plan.head];
+    const uint8_t k = plan.head;
+    const slot_t *s = &plan.queue[k];
     plan.seg_us -= s->dur_us;
     plan.head = (uint8_t)((plan.head + 1) % CORE_QUEUE_LEN);
     plan.count--;
@@ -256,7 +270,7 @@ static void segment_finished(void)
         plan.done = 1;
         return;
     }
-    board_stop_when_dry(s);
+    board_stop_when_dry(k);
 }
 
 void planner_step(uint32_t dt_us, int32_t q[CORE_JOINTS], int32_t v[CORE_JOINTS])
