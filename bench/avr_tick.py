@@ -218,15 +218,17 @@ def _dry_tick(cycles: Path, core: list[str], out: Path, joints: int, hz: int) ->
 
 
 def _stop_cost(cycles: Path, core: list[str], out: Path, joints: int, hz: int) -> Result:
-    """planner_stop() halfway through a board move: the acceleration evaluated, the stop fitted, built
-    and converted in one piece. In the tick (a fault's smooth stop) it adds to that tick."""
+    """planner_stop() halfway through a board move, at its peak speed: the acceleration evaluated, the
+    stop fitted and built in integers (board_stop.c). In the tick (a fault's smooth stop) it adds to that
+    tick. A planner_stop that builds no stop (the reference frozen) counts as refused, not measured."""
     try:
         r = _tick_variant(cycles, core, out / f"tick{joints}_stop.elf", joints, ["-DBENCH_STOP"],
                           f"the {joints}-joint stop benchmark")
     except RuntimeError as e:
         return Result(None, _why(e))
     if r["refused"] or r["faulted"]:
-        return Result(None, "not measured: the benchmark move was refused or faulted", detail=r)
+        return Result(None, "not measured: the benchmark move was refused, no stop was built, or the arm "
+                            "faulted", detail=r)
     c = r["tick"]["worst"]
     fast = _tick_hz(joints, "CORE_TICK_HZ_MAX")
     return Result(c, f"tick_bench.c with BENCH_STOP: {c / F_CPU * 1e3:.1f} ms at 16 MHz, {c / (F_CPU / hz):.0%} of "

@@ -122,6 +122,8 @@ int main(void)
     GPIOR0 = 1;
     planner_stop();
     GPIOR0 = 2;
+    if (planner_mode() != PLAN_STOPPING)
+        GPIOR1 = 0xEE;          /* no stop was built (the reference froze): not the figure */
     for (int i = 0; i < 1200 && planner_mode() != PLAN_IDLE; i++)
         tick(&now, 0);
 #endif

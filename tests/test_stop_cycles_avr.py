@@ -1,0 +1,40 @@
+"""The board's smooth stops in CPU cycles on the real core built for the
+ATmega2560, counted by simavr (bench/avr/tick_bench.c through
+bench/avr_tick.py, the figures `make bench` reports): a stop mid-move (a
+STOP, or a fault's stop inside the tick) and what the stop adds to the tick
+where a host stream runs dry. Simulated cycles, not wall time."""
+import sys
+from pathlib import Path
+
+import pytest
+
+ROOT = Path(__file__).resolve().parent.parent
+sys.path.insert(0, str(ROOT / "bench"))
+import avr_tick  # noqa: E402
+
+pytestmark = pytest.mark.avr
+TARGET = {3: 8000, 5: 12000}   # issue 18: a smooth stop built, any path
+
+
+@pytest.fixture(scope="module")
+def bench(tmp_path_factory):
+    out = tmp_path_factory.mktemp("stop_cycles")
+    cycles = avr_tick._cycles_tool(out)
+    core = sorted(str(p) for p in (ROOT / "firmware/core").glob("*.c") if p.stem != "persist_ram")
+    return cycles, core, out
+
+
+@pytest.mark.parametrize("joints", [3, 5])
+def test_a_stop_mid_move_is_built_within_its_cycle_budget(bench, joints):
+    cycles, core, out = bench
+    r = avr_tick._stop_cost(cycles, core, out, joints, avr_tick._tick_hz(joints))
+    assert r.value is not None, r.method
+    assert r.value <= TARGET[joints], r.method
+
+
+@pytest.mark.parametrize("joints", [3, 5])
+def test_the_stop_where_a_stream_runs_dry_adds_little_to_its_tick(bench, joints):
+    cycles, core, out = bench
+    r = avr_tick._dry_tick(cycles, core, out, joints, avr_tick._tick_hz(joints))
+    assert r.value is not None, r.method
+    assert r.value <= TARGET[joints], r.method
