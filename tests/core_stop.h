@@ -2,3 +2,4 @@
  * that read the stop the board built (tests/test_core_stop.py). */
 #include "core_motion.h"
 #include "plan.h"
+#include "board_stop.h"

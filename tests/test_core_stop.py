@@ -323,3 +323,27 @@ def test_the_executed_stop_matches_its_polynomial(m):
     for j in range(N):
         ref, _, _ = quintic_ref(c[j], T_stop, tau)
         np.testing.assert_allclose(qs[:, j], ref, atol=2e-7)
+
+
+@settings(max_examples=80, deadline=None, suppress_health_check=[HealthCheck.function_scoped_fixture])
+@given(span=st.tuples(fractions, fractions, fractions), v1=st.tuples(fractions, fractions, fractions),
+       frac=st.floats(0.0, 1.2), T=st.floats(0.3, 3.0))
+def test_a_stop_from_any_queued_instant(m, span, v1, frac, T):
+    """board_stop_at: the stop from a queued segment at any instant (or its end), for a plan that stops
+    ahead; safe, and starting at the segment's state there."""
+    arm, coeffs = moving_arm(m, span, v1, 0.0, T)
+    assume(arm is not None)
+    s = arm.lib.plan.queue[arm.lib.plan.head]
+    us = int(frac * s.dur_us)
+    d = arm.ffi.new("slot_t *")
+    if not arm.lib.board_stop_at(arm.ffi.addressof(arm.lib.plan.queue, arm.lib.plan.head), us, d):
+        return
+    c = np.array([[d.m[j][k] * 2.0 ** (d.e[j] - 28) for k in range(6)] for j in range(N)])
+    mant = np.array([[d.m[j][k] for k in range(6)] for j in range(N)])
+    assert integer_built(mant) and d.rest_end == 1
+    assert_stop_safe(arm, c, d.duration)
+    tau = min(us / s.dur_us, 1.0)
+    for j in range(N):
+        q, v, _ = quintic_ref(coeffs[j], T, tau)
+        q0, v0, _ = quintic_ref(c[j], d.duration, 0.0)
+        assert abs(q0 - q) < 1e-6 and abs(v0 - v) < 1e-4 * arm.vmax[j]

@@ -384,6 +384,24 @@ static uint8_t stop_from_end(const slot_t *s, slot_t *d)
     return stop_fit(o, d);
 }
 
+uint8_t board_stop_at(const slot_t *s, uint32_t us, slot_t *d)
+{
+    if (us >= s->dur_us)
+        return stop_from_end(s, d);
+    if (!prep_current())
+        return 0;
+    const uint32_t t = trajectory_tau(s, us);
+    const uint32_t r2 = ratio_squared(s);
+    stop_joint_t o[CORE_JOINTS];
+    for (uint8_t j = 0; j < CORE_JOINTS; j++) {
+        int32_t q, v;
+        trajectory_eval(s, j, t, &q, &v);
+        if (!stop_joint(&o[j], q, v, second_derivative(s, j, (uint16_t)(t >> 16)), s->e[j], s->vz, r2))
+            return 0;
+    }
+    return stop_fit(o, d);
+}
+
 /* The stop kept ready for the queue's tail (board_stop_ready_tail): slot
  * `slot` holds the stop from the end of slot `tail`, built for this queue
  * (epoch), preparation (gen) and control period. */

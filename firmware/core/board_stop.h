@@ -13,6 +13,13 @@
  * none fits. Due ticks run between joints where the caller allows it. */
 uint8_t board_stop_build(const real_t q0[], const real_t v0[], const real_t a0[]);
 
+/* The smooth stop in integers from queued slot s at us into it (from its
+ * end where us is its duration or more), built into d (not s) as a stop
+ * slot, ending at rest. 0 when none fits or the preparation is stale
+ * (planner_prepare); then board_stop_build is the way. For a plan that
+ * stops ahead (a MOVE's stop-then-go). */
+uint8_t board_stop_at(const slot_t *s, uint32_t us, slot_t *d);
+
 /* The queue ran dry while moving (a stream that fell behind): stop smoothly
  * from the end state of slot k, the segment that just ended (the queue's
  * tail): with the stop kept ready for it where there is one, else built in
