@@ -9,7 +9,7 @@ import numpy as np
 import pytest
 from hypothesis import HealthCheck, assume, given, settings, strategies as st
 
-from cbuild import load_core
+from cbuild import MOTION_MODULES, load_core
 from refs import hermite5_ref, quintic_ref
 
 ST_OK = 0
@@ -23,10 +23,7 @@ SPEED_SLACK = 1e-5        # the speed bound's relative slack (segment-check.md)
 
 @pytest.fixture(scope="module", params=["double", "float"])
 def m(request):
-    return load_core(N, request.param, header="core_stop.h",
-                     modules=("joint_config", "settings", "quintic", "segment_check", "trajectory", "plan",
-                              "planner_queue", "board_move", "board_stop", "filter", "control", "yield", "fixed",
-                              "joint_fx"))
+    return load_core(N, request.param, header="core_stop.h", modules=MOTION_MODULES)
 
 
 class Arm:
