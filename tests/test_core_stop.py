@@ -344,3 +344,24 @@ def test_a_stop_from_any_queued_instant(m, span, v1, frac, T):
         q, v, _ = quintic_ref(coeffs[j], T, tau)
         q0, v0, _ = quintic_ref(c[j], d.duration, 0.0)
         assert abs(q0 - q) < 1e-6 and abs(v0 - v) < 1e-4 * arm.vmax[j]
+
+
+@pytest.mark.parametrize("side", [-1, 1])
+def test_a_stop_moving_away_from_a_limit_it_starts_at(m, side):
+    """Just off a limit, moving away from it: the stop goes no further out than its start, so it is
+    built in integers (no margin needed on that side) and stays inside."""
+    j = 2
+    probe = Arm(m)
+    start = probe.q0.copy()
+    start[j] = probe.qmin[j] if side < 0 else probe.qmax[j]
+    T = 2.0
+    q1 = start.copy()
+    q1[j] -= side * 0.3 * probe.vmax[j] * T
+    arm = Arm(m, start)
+    coeffs = [hermite5_ref(start[k], 0, 0, q1[k], 0, 0, T) for k in range(N)]
+    assert arm.append(T, coeffs) == ST_OK and arm.lib.planner_start() == ST_OK
+    arm.step(1)
+    arm.lib.planner_stop()
+    c, T_stop, mant = arm.stop_slot()
+    assert integer_built(mant)
+    assert_stop_safe(arm, c, T_stop)

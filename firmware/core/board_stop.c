@@ -293,12 +293,16 @@ static uint8_t stop_fit(stop_joint_t o[], slot_t *d)
             const int32_t v = o[j].v, a = o[j].a;
             const int32_t lo = o[j].q + (v < 0 ? v : 0) + (a < 0 ? a : 0);
             const int32_t hi = o[j].q + (v > 0 ? v : 0) + (a > 0 ? a : 0);
-            /* the limits in the joint's units, rounded inwards, less the evaluation's margin */
+            /* the limits in the joint's units, rounded inwards; travel outwards keeps the
+             * evaluation's margin from them, a stop that goes no further out than where it
+             * starts needs its start inside the limit (as fixed.h rounds it) */
             const uint8_t z = (uint8_t)(o[j].e - 4);
-            const int32_t q_lo = (z ? -((-prep.q_lo[j]) >> z) : prep.q_lo[j]) + STOP_LIMIT_MARGIN;
-            const int32_t q_hi = (z ? prep.q_hi[j] >> z : prep.q_hi[j]) - STOP_LIMIT_MARGIN;
+            const int32_t q_lo = z ? -((-prep.q_lo[j]) >> z) : prep.q_lo[j];
+            const int32_t q_hi = z ? prep.q_hi[j] >> z : prep.q_hi[j];
             const uint32_t lim = z ? prep.v_lim[i][j] >> z : prep.v_lim[i][j];
-            if (lo < q_lo || hi > q_hi || !speed_within(magnitude(v) << 1, (magnitude(a) << 3) + (magnitude(a) << 2), (v < 0) == (a < 0), lim))
+            const uint8_t lo_out = lo == o[j].q ? lo < q_lo - 1 : lo < q_lo + STOP_LIMIT_MARGIN;
+            const uint8_t hi_out = hi == o[j].q ? hi > q_hi + 1 : hi > q_hi - STOP_LIMIT_MARGIN;
+            if (lo_out || hi_out || !speed_within(magnitude(v) << 1, (magnitude(a) << 3) + (magnitude(a) << 2), (v < 0) == (a < 0), lim))
                 break;
         }
         if (j < CORE_JOINTS)
