@@ -73,8 +73,11 @@ def test_rest_to_rest_is_minimum_jerk(core, x0, x1, T):
     tol = 1e-12 if real == "double" else 2e-6
     np.testing.assert_allclose(q, min_jerk_ref(x0, x1, tau), atol=tol * (1 + abs(x0) + abs(x1)))
     D = x1 - x0
+    # the ends are rounded to the build's precision before D is formed, so a
+    # small move far from zero has a relative error of D of eps * |x| / |D|
+    ends = tol * (abs(x0) + abs(x1))
     _, vmid, _ = c_eval(m, c, T, 0.5)
-    assert vmid == pytest.approx(1.875 * D / T, rel=1e-5, abs=1e-9)
+    assert vmid == pytest.approx(1.875 * D / T, rel=1e-5, abs=1e-9 + 2 * ends / T)
     # peak acceleration 5.7735 D/T^2 at tau = 1/2 - sqrt(3)/6
     _, _, apk = c_eval(m, c, T, 0.5 - math.sqrt(3) / 6)
-    assert apk == pytest.approx(10 / math.sqrt(3) * D / T**2, rel=1e-4, abs=1e-9)
+    assert apk == pytest.approx(10 / math.sqrt(3) * D / T**2, rel=1e-4, abs=1e-9 + 6 * ends / T**2)
