@@ -93,9 +93,12 @@ def assert_stop_safe(arm, c, T):
         speed = np.abs(extremes(c[j], 1)) / T
         assert speed.max() <= arm.vmax[j] * (1 + SPEED_SLACK) * (1 + 1e-9), (j, speed.max() / arm.vmax[j])
         # ends at rest (exactly for the integer build, whose structure is [Q, 2v, 6a, -2v - 8a, v + 3a, 0];
-        # to the mantissas' rounding for the float build)
+        # to the mantissas' rounding for the float build: a joint's coefficients share one exponent, so
+        # each is a multiple of about 2^-28 of the largest, the position)
+        quantum = 2.0 ** -27 * np.abs(c[j]).max()
         _, v1, a1 = quintic_ref(c[j], T, 1.0)
-        assert abs(v1) < 1e-6 * arm.vmax[j] and abs(a1) < 1e-5
+        assert abs(v1) < 1e-6 * arm.vmax[j] + 15 * quantum / T, (j, v1)
+        assert abs(a1) < 1e-5 + 40 * quantum / T**2, (j, a1)
 
 
 def moving_arm(m, span, v1, frac, T, q1=None, q_start=None):
