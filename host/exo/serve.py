@@ -4,12 +4,14 @@ client on a Unix domain socket (see exo.session_link for the wire).
 - Every board frame goes to every client, in the board's order, with the board's seq:
   a client that falls more than CLIENT_BUFFER bytes behind misses frames, and its own
   link counts them from the seq gaps (nothing is dropped silently).
-- One client controls at a time: the first motion request (MOVE, SEGMENT, START,
-  RESUME, CLEAR, parameter changes) takes control, which is kept until the client
+- One client controls at a time: the first motion request (MOVE, SEGMENT, REPLACE,
+  START, RESUME, CLEAR, parameter changes) takes control, which is kept until the client
   releases it or disconnects; the others' motion requests are refused, naming the
   holder. STOP, HOLD, PARAM_GET and GET_STATS are open to every client.
 - A controlling client that disconnects while the arm moves or holds: the session
   sends STOP, so the arm decelerates smoothly to rest.
+- Every client is told the controller's current goal (exo.serve_goal): where a motion
+  request the board accepted sends the arm, who sent it and why, until it ends.
 - The session's own Arm keeps the board's host-silence watchdog fed (heartbeat),
   scales the simulator's host timeout once for everyone and puts it back on exit.
 
@@ -34,10 +36,11 @@ import msgpack
 from . import protocol as P
 from .link import LinkError, LinkLost, LinkTimeout, Nak, VersionMismatch
 from .motion import HOLDING, MOVING
+from .serve_goal import GOAL_REQUESTS, Goals
 from .session import Arm
 
 CLIENT_BUFFER = 8 << 20     # bytes a client may fall behind before it misses frames
-CONTROL = {"MOVE", "SEGMENT", "START", "RESUME", "CLEAR", "PARAM_SET", "PARAM_SAVE", "PARAM_DEFAULTS"}
+CONTROL = {"MOVE", "SEGMENT", "REPLACE", "START", "RESUME", "CLEAR", "PARAM_SET", "PARAM_SAVE", "PARAM_DEFAULTS"}
 OPEN = {"STOP", "HOLD", "PARAM_GET", "GET_STATS"}
 
 
@@ -95,6 +98,7 @@ class Server:
         self._flush_due = False
         self._loop: asyncio.AbstractEventLoop | None = None
         self._done: asyncio.Future | None = None
+        self.goals = Goals(arm.kin, arm.n)
 
     # -- running
     async def run(self, ready: Callable[[], None] | None = None) -> None:
@@ -102,6 +106,7 @@ class Server:
         self._loop = asyncio.get_running_loop()
         self._done = self._loop.create_future()
         unhook = self.link.on_frame(self._on_frame)
+        unsubscribe = self.link.subscribe(self.goals.on_telemetry)
         old = os.umask(0o177)               # the socket is born 0600: only this user reaches the arm
         try:
             server = await asyncio.start_unix_server(self._serve_client, path=str(self.sock_path))
@@ -116,6 +121,7 @@ class Server:
             await self._done
         finally:
             unhook()
+            unsubscribe()
             server.close()
             for c in list(self.clients):
                 c.writer.close()
@@ -152,6 +158,7 @@ class Server:
             for c in self.clients:
                 if c.ready and not c.send(data):
                     c.missed += len(batch)
+        self._tell_goal(self.goals.check())
         if lost:
             self._on_lost()
 
@@ -166,6 +173,15 @@ class Server:
         """Said on stderr and to every client (request: the request it is about)."""
         self.say(f"exo serve: {text}")
         data = _pack({"op": "note", "text": text, "request": request})
+        for c in self.clients:
+            if c.ready:
+                c.send(data)
+
+    def _tell_goal(self, notice: dict[str, Any] | None) -> None:
+        """A goal notice (exo.serve_goal) to every client."""
+        if notice is None:
+            return
+        data = _pack(notice)
         for c in self.clients:
             if c.ready:
                 c.send(data)
@@ -219,7 +235,8 @@ class Server:
         configured = {name: value for name, value in self.arm.configured.items()}
         c.send(_pack({"op": "welcome", "info": _plain(self.arm.info), "port": self.link.device,
                       "session": self.name, "client": c.number, "notes": list(self.arm.notes),
-                      "configured": configured, "controller": self.controller.words() if self.controller else None}))
+                      "configured": configured, "controller": self.controller.words() if self.controller else None,
+                      "goal": self.goals.current}))
         c.ready = True
 
     async def _request(self, c: Client, m: dict[str, Any]) -> None:
@@ -242,6 +259,7 @@ class Server:
             self._note(f"{c.words()} sent {name}", name)
         call = functools.partial(self.link.request, name, timeout=m.get("timeout"), retries=m.get("retries"),
                                  version=m.get("version", P.VERSION), **(m.get("fields") or {}))
+        notice = None
         try:
             msg = await asyncio.get_running_loop().run_in_executor(None, call)
             out = {"op": "reply", "id": rid, "name": msg.name, "seq": msg.seq, "fields": _plain(msg.fields)}
@@ -250,6 +268,8 @@ class Server:
                     if name == "PARAM_SET" else None
                 if name == "PARAM_DEFAULTS" or changed is not None:
                     await asyncio.get_running_loop().run_in_executor(None, self.arm.params_changed, changed)
+            if msg.name == "ACK":
+                notice = self._goal_change(c, name, m, msg.seq)
         except Nak as e:
             out = {"op": "nak", "id": rid, "status": e.status, "joint": e.joint}
         except LinkLost as e:
@@ -261,6 +281,18 @@ class Server:
         except (LinkError, ValueError, TypeError, KeyError) as e:
             out = {"op": "error", "id": rid, "kind": "refused", "text": f"{name}: {e}"}
         c.send(_pack(out))
+        if notice is not None:
+            self._tell_goal(notice)
+
+    def _goal_change(self, c: Client, name: str, m: dict[str, Any], seq: int) -> dict[str, Any] | None:
+        """What an accepted request does to the goal: its notice, or None."""
+        if name in GOAL_REQUESTS:
+            t = self.link.last_telemetry
+            return self.goals.accepted(name, m.get("fields") or {}, m.get("goal"), c.number, c.words(), seq,
+                                       None if t is None else t["state"])
+        if name in ("STOP", "CLEAR"):
+            return self.goals.cleared(f"{c.words()} sent {name}")
+        return None
 
     async def _gone(self, c: Client) -> None:
         if c.missed:
@@ -275,6 +307,8 @@ class Server:
                 await asyncio.get_running_loop().run_in_executor(None, self.link.stop)
             except LinkError as e:
                 self.say(f"exo serve: the stop failed: {e}")
+                return
+            self._tell_goal(self.goals.cleared(f"{c.words()} left: the session stopped the arm"))
 
 
 def _plain(x: Any) -> Any:

@@ -9,10 +9,13 @@ the board's reply. The session refuses motion requests while another client hold
 control (NotInControl); STOP, HOLD and reading are open to every client.
 
 Wire: msgpack objects on a Unix stream socket, one map each with an "op":
-  client -> session: hello {pid, name}, req {id, name, fields, timeout, retries, version}, release
-  session -> client: welcome {info, port, session, notes, configured, client}, f {v, t, s, p, h} (a board
-  frame), reply {id, name, seq, fields}, nak {id, status, joint}, error {id, kind, text},
-  note {text}, lost {text}"""
+  client -> session: hello {pid, name}, req {id, name, fields, timeout, retries, version, goal}, release
+  session -> client: welcome {info, port, session, notes, configured, client, goal}, f {v, t, s, p, h} (a
+  board frame), reply {id, name, seq, fields}, nak {id, status, joint}, error {id, kind, text},
+  note {text}, goal {goal, why} (exo.serve_goal), lost {text}
+
+A motion request may carry "goal": what the client says the motion is for ({label, hand,
+q, gaze}, see goal_meta); the session tells every client the resulting goal."""
 from __future__ import annotations
 
 import os
@@ -20,12 +23,14 @@ import socket
 import sys
 import threading
 import time
-from typing import Any
+from contextlib import contextmanager
+from typing import Any, Callable, Iterator
 
 import msgpack
 
 from . import protocol as P
 from .link import Link, LinkError, LinkLost, LinkTimeout, Nak, VersionMismatch
+from .serve_goal import GOAL_REQUESTS
 
 ANSWER_SLACK = 5.0     # wall s beyond the session's own retries before a request is given up
 
@@ -73,6 +78,9 @@ class SessionLink(Link):
         self.welcome: dict[str, Any] = {}
         self.session_notes: list[tuple[float, str, str]] = []   # (host time, request or "", text)
         self._note_cbs: list = []
+        self.goal: dict[str, Any] | None = None    # the controller's current goal (exo.serve_goal), None: none
+        self._goal_cbs: list = []
+        self._goal_meta = threading.local()
         super().__init__(session["port"], timeout=timeout, retries=retries, heartbeat=None, handshake=False,
                          serial_port=_NoPort())
         self.device = session["port"]
@@ -128,7 +136,11 @@ class SessionLink(Link):
                 waiter[0].set()
         elif op == "welcome":
             self.welcome = m
+            self.goal = m.get("goal")
             self._welcomed.set()
+        elif op == "goal":
+            self.goal = m.get("goal")
+            self._call(self._goal_cbs, {"goal": self.goal, "why": str(m.get("why", ""))})
         elif op == "note":
             self.session_notes.append((time.monotonic(), str(m.get("request", "")), m["text"]))
             del self.session_notes[:-100]
@@ -171,9 +183,13 @@ class SessionLink(Link):
             rid = self._next_id
             self._next_id += 1
         self._answers[rid] = (ev, box)
+        req = {"op": "req", "id": rid, "name": name, "fields": fields, "timeout": timeout, "retries": retries,
+               "version": version}
+        meta = getattr(self._goal_meta, "meta", None)
+        if meta is not None and name in GOAL_REQUESTS:
+            req["goal"] = meta
         try:
-            self._send({"op": "req", "id": rid, "name": name, "fields": fields, "timeout": timeout,
-                        "retries": retries, "version": version})
+            self._send(req)
             if not ev.wait(timeout * (retries + 1) + ANSWER_SLACK):
                 raise LinkTimeout(f"the session did not answer {name} in time: is `exo serve` stuck?")
         finally:
@@ -208,6 +224,27 @@ class SessionLink(Link):
         self._note_cbs.append(callback)
         return lambda: self._note_cbs.remove(callback)
 
+    def on_goal(self, callback: Callable[[dict], None]) -> Callable[[], None]:
+        """callback({"goal": goal or None, "why": text}) whenever the session's goal changes
+        (from the reader thread); self.goal is the current one."""
+        self._goal_cbs.append(callback)
+        return lambda: self._goal_cbs.remove(callback)
+
+    @contextmanager
+    def goal_meta(self, label: str | None = None, hand: Any = None, q: Any = None,
+                  gaze: Any = None) -> Iterator[None]:
+        """Within the block, this thread's motion requests tell the session what they are for:
+        a label ("gaze fixation"), the hand target (m), the final joint target (rad; a
+        replan's first segment ends short of it) and the gaze point (m) behind it."""
+        meta = {k: _plain_list(v) for k, v in (("label", label), ("hand", hand), ("q", q), ("gaze", gaze))
+                if v is not None}
+        old = getattr(self._goal_meta, "meta", None)
+        self._goal_meta.meta = meta
+        try:
+            yield
+        finally:
+            self._goal_meta.meta = old
+
     def release_control(self) -> None:
         """Let another client of the session move the arm (control is taken by the first
         motion request and otherwise kept until this client disconnects)."""
@@ -218,6 +255,13 @@ class SessionLink(Link):
 
     def _beat_loop(self) -> None:
         """The session heartbeats the board."""
+
+
+def _plain_list(v: Any) -> Any:
+    """A numpy array or sequence as a list of floats (msgpack carries no arrays); text as it is."""
+    if isinstance(v, str):
+        return v
+    return [float(x) for x in v]
 
 
 def _command_line() -> str:

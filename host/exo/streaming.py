@@ -2,6 +2,7 @@
 board MOVEs: parsing a target, debouncing, skipping what cannot be reached."""
 from __future__ import annotations
 
+import contextlib
 import json
 import math
 import threading
@@ -30,6 +31,7 @@ RETRY_BOARD_S = 0.25
 # jerk replans from the hand's state (exo.replan, REPLACE).
 STREAM_METHODS = ("move", "spline")
 HAND_REACH_MAX = 2.0     # m: no coordinate of a hand target on a human arm is this far
+STREAM_LABEL = "stream target"   # what a session's other clients are told a target is, unless it says
 
 
 def hand_target(p: Sequence[float]) -> np.ndarray:
@@ -54,12 +56,16 @@ class StreamTarget:
     status: str = "pending"         # "sent", "skipped", "superseded", "refused"
     reason: str = ""
     sent_at: float = 0.0            # host monotonic time the board acknowledged it
+    label: str = STREAM_LABEL       # what it is, for a session's other clients ("gaze fixation")
+    gaze: Any = None                # m: the gaze point behind it, if a gaze tracker gave it
 
 
 def parse_target(obj: Any, n: int) -> tuple[np.ndarray | None, np.ndarray | None, float | None]:
     """(q rad, p m, duration s) from a target: a line "x y z" (m), a sequence of 3
     numbers (m), or a dict/JSON {"p": [x, y, z]} | {"x":, "y":, "z":} | {"q": [rad]} |
-    {"q_deg": [deg]}, optionally with "duration" (s)."""
+    {"q_deg": [deg]}, optionally with "duration" (s). A dict may also say what the
+    target is: "label" ("gaze fixation") and "gaze" (the gaze point, m), which a
+    session tells its other clients (Streamer.target)."""
     if isinstance(obj, (str, bytes)):
         text = obj.decode() if isinstance(obj, bytes) else obj
         text = text.strip()
@@ -96,6 +102,13 @@ def _numbers(v: Any, n: int, what: str) -> np.ndarray:
     if a.shape != (n,) or not np.all(np.isfinite(a)):
         raise ValueError(f"{what} must be {n} finite numbers, got {v!r}")
     return a
+
+
+def _goal_meta(link: Any, **meta: Any) -> Any:
+    """Tell a shared session what a target is (its goal notice, exo.serve_goal); nothing
+    to tell on a port of one's own."""
+    attach = getattr(link, "goal_meta", None)
+    return attach(**meta) if attach is not None else contextlib.nullcontext()
 
 
 class Streamer:
@@ -143,6 +156,11 @@ class Streamer:
         tg = StreamTarget(len(self.targets), None, None)
         self.targets.append(tg)
         try:
+            if isinstance(obj, Mapping):       # what the target is, for a session's other clients
+                if isinstance(obj.get("label"), str) and obj["label"].strip():
+                    tg.label = obj["label"]
+                if obj.get("gaze") is not None:
+                    tg.gaze = _numbers(obj["gaze"], 3, "gaze")
             q, p, dur = parse_target(obj, self.arm.n)
             if p is not None:
                 if self.arm.kin is None:
@@ -191,7 +209,8 @@ class Streamer:
                 self._pending = None
                 self._last_sent = time.monotonic()
             try:
-                ack = self._send(tg, dur)
+                with _goal_meta(self.arm.link, label=tg.label, hand=tg.p, q=tg.q, gaze=tg.gaze):
+                    ack = self._send(tg, dur)
                 if ack is not None:
                     tg.status, tg.sent_at = "sent", time.monotonic()
                     self.arm.record_motion(Motion("stream", tg.q, None, dur, tg.sent_at, tg.p,

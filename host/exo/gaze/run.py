@@ -10,6 +10,8 @@ from typing import Any, Callable
 from .intent import GazeEvent, Intent
 from .source import StreamLost
 
+GAZE_LABEL = "gaze fixation"     # what a session's other clients (the GUI) are told a target is
+
 
 class GazeLost(RuntimeError):
     """The gaze stream was lost; the arm was stopped if it moved."""
@@ -39,7 +41,8 @@ class GazeRun:
                 self.events.append(ev)
                 if ev.kind == "target":
                     self.dwell_done_at.append(time.monotonic())
-                    self.streamer.target({"p": ev.p.tolist()})
+                    label = GAZE_LABEL + (" (projected into reach)" if ev.projected else "")
+                    self.streamer.target({"p": ev.p.tolist(), "label": label, "gaze": ev.gaze.tolist()})
                 if self.on_event is not None:
                     self.on_event(ev)
 
