@@ -4,7 +4,11 @@ through the public `exo.api` (an `Arm` from `exo.connect`), with no web code.
 Telemetry arrives in the link's reader thread (200 Hz on the board, more on a
 sped-up simulator); `take_frames` hands the web server the newest frame and a
 decimated batch for the plots. Logs are never decimated: they are the API's
-own `arm.log` files, written from every frame."""
+own `arm.log` files, written from every frame.
+
+Through an `exo serve` session the page also shows the goal another client (a gaze
+stream, a script, the CLI) sends the arm to: the session's goal notice
+(exo.serve_goal), drawn where its hand position is."""
 from __future__ import annotations
 
 import collections
@@ -101,6 +105,11 @@ class GuiSession:
         # board s from a frame's time stamp to the server hearing a page drew it (benchmarks)
         self.draw_latency: collections.deque = collections.deque(maxlen=10000)
         self._unsub = [arm.on_telemetry(self._on_telemetry), arm.on_event(self._on_event)]
+        self._goal: dict | None = None      # another client's goal, as the page draws it
+        on_goal = getattr(getattr(arm, "link", None), "on_goal", None)   # only through a session
+        if on_goal is not None:
+            self._on_goal({"goal": arm.link.goal, "why": "current"})
+            self._unsub.append(on_goal(self._on_goal))
 
     def close(self) -> None:
         for u in self._unsub:
@@ -135,6 +144,42 @@ class GuiSession:
                              "kind": P.event_name(ev["kind"])})
         if self.on_change is not None:
             self.on_change()
+
+    def _on_goal(self, notice: dict) -> None:
+        """Reader thread: the session's goal changed (None: cleared). This GUI's own goals
+        are not drawn again: the page shows its own target already."""
+        g = notice.get("goal")
+        own = getattr(self.arm.link, "welcome", {}).get("client")
+        view = None if g is None or g.get("client") == own else self.goal_view(g)
+        with self._lock:
+            changed = (view is None) != (self._goal is None) or (view is not None and view != self._goal)
+            self._goal = view
+        if not changed:
+            return
+        if self.on_message is not None:
+            text = (f"goal: {view['label']} at {' '.join(f'{v:.3f}' for v in view['hand'])} m from {view['by']}"
+                    if view is not None and view["hand"] is not None
+                    else f"goal: {view['label']} from {view['by']}" if view is not None
+                    else f"goal cleared: {notice.get('why', '')}")
+            self.on_message({"type": "event", "text": text, "kind": "GOAL"})
+        if self.on_change is not None:
+            self.on_change()
+
+    def goal_view(self, g: dict) -> dict:
+        """What the page draws of a goal notice: the hand (the session's, else this drawing's
+        kinematics), the joint target in degrees, the label, who sent it, the gaze point."""
+        q = np.asarray(g.get("q") or [], float)
+        hand = g.get("hand")
+        if hand is None and self.kin is not None and q.shape == (self.arm.n,):
+            hand = self.kin.fk(q)
+        return {"hand": None if hand is None else _r(hand), "q_deg": _r(np.degrees(q), 3),
+                "label": str(g.get("label", "")), "by": str(g.get("by", "")), "client": g.get("client"),
+                "gaze": _r(g["gaze"]) if g.get("gaze") is not None else None}
+
+    def goal(self) -> dict | None:
+        """Another client's current goal (goal_view), None when there is none."""
+        with self._lock:
+            return self._goal
 
     @property
     def board_time(self) -> float:
@@ -182,6 +227,7 @@ class GuiSession:
         if self.motion is not None:
             msg["motion"] = {k: self.motion[k] for k in ("id", "kind", "plan_id")}
         msg["recording"] = self.recording_path.name if self.recording_path else None
+        msg["goal"] = self.goal()
         return msg
 
     # Link figures and fault words: the Arm's own where it has them (a session shared

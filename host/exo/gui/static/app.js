@@ -131,11 +131,23 @@ function makeChain(color, opacity, radius) {
 const armMeasured = makeChain(0x37474f, 1.0, 0.012);
 const armGhost = makeChain(0x42a5f5, 0.35, 0.016);
 exo.scene = () => ({ arm: armMeasured.drawn(), ghost: armGhost.drawn(), target: targetMarker.visible ? targetMarker.position.toArray() : null,
-  path: pathLine.geometry.drawRange.count, trail: trailCount });
+  path: pathLine.geometry.drawRange.count, trail: trailCount,
+  goal: goalMarker.visible ? goalMarker.position.toArray() : null, goalLabel: $('goal-label').hidden ? null : $('goal-label').textContent,
+  gaze: gazeMarker.visible ? gazeMarker.position.toArray() : null, goalLine: goalLine.geometry.drawRange.count });
 
 const targetMarker = new THREE.Mesh(new THREE.SphereGeometry(0.012, 16, 12),
   new THREE.MeshStandardMaterial({ color: 0x2e7d32 }));
 targetMarker.visible = false; scene.add(targetMarker);
+
+// the goal another client of the session sends the arm to (a gaze stream, a script):
+// a violet octahedron, unlike this page's own green target sphere, with its label beside
+// it, a line from the hand to it and (from a gaze tracker) the gaze point behind it
+const goalMarker = new THREE.Mesh(new THREE.OctahedronGeometry(0.02),
+  new THREE.MeshStandardMaterial({ color: 0x8e24aa, transparent: true, opacity: 0.85 }));
+goalMarker.visible = false; scene.add(goalMarker);
+const gazeMarker = new THREE.Mesh(new THREE.SphereGeometry(0.008, 12, 8),
+  new THREE.MeshStandardMaterial({ color: 0xd81b60, transparent: true, opacity: 0.5 }));
+gazeMarker.visible = false; scene.add(gazeMarker);
 
 function makeLine(color, maxPoints) {
   const geo = new THREE.BufferGeometry();
@@ -148,6 +160,7 @@ function makeLine(color, maxPoints) {
 }
 const pathLine = makeLine(0x2e7d32, 512);
 const trailLine = makeLine(0xef6c00, TRAIL_POINTS);
+const goalLine = makeLine(0x8e24aa, 2);
 let trailCount = 0;
 
 function setLine(line, points) {
@@ -178,9 +191,39 @@ function showWorkspace(points) {
   scene.add(cloud);
 }
 
+// the goal's label follows its marker on the screen
+function placeGoalLabel() {
+  const lab = $('goal-label');
+  if (!goalMarker.visible) { lab.hidden = true; return; }
+  const v = goalMarker.position.clone().project(camera);
+  const w = renderer.domElement.clientWidth || view.clientWidth, h = renderer.domElement.clientHeight || view.clientHeight;
+  lab.style.left = `${((v.x + 1) / 2) * w}px`; lab.style.top = `${((1 - v.y) / 2) * h}px`;
+  lab.hidden = v.z > 1;   // behind the camera
+}
+
+function showGoal(g, hand) {
+  const key = JSON.stringify(g || null);
+  if (key !== exo.goalKey) {
+    exo.goalKey = key; exo.goal = g || null;
+    const drawn = !!(g && g.hand);
+    goalMarker.visible = drawn; gazeMarker.visible = drawn && !!g.gaze;
+    if (drawn) goalMarker.position.set(...g.hand);
+    if (gazeMarker.visible) gazeMarker.position.set(...g.gaze);
+    $('goal-label').textContent = g ? `${g.label} · ${g.by}` : '';
+    const ro = $('goal-readout');
+    ro.hidden = !g;
+    ro.textContent = g ? `going for: ${g.label}` + (g.hand ? ` at ${g.hand.map((v) => v.toFixed(3)).join(' ')} m` : '')
+      + ` (q ${g.q_deg.map((v) => v.toFixed(1)).join(' ')} deg), sent by ${g.by}` : '';
+    dirty = true;
+  }
+  if (goalMarker.visible && hand) setLine(goalLine, [hand, exo.goal.hand]);
+  else if (goalLine.geometry.drawRange.count) { goalLine.geometry.setDrawRange(0, 0); dirty = true; }
+}
+
 function renderLoop() {
   if (dirty && !exo.pause3d) {
     const t0 = performance.now();
+    placeGoalLabel();
     renderer.render(scene, camera);
     exo.renderMs = performance.now() - t0;
     dirty = false;
@@ -354,6 +397,7 @@ function onTelemetry(m) {
     + ` · queue ${m.queue} · ${m.rate > 1.01 ? `simulator at ${m.rate.toFixed(1)}x` : 'real time'}`
     + (m.recording ? ` · recording ${m.recording}` : '');
   armMeasured.update(m.arm); armGhost.update(m.arm_ref);
+  showGoal(m.goal, m.hand);
   if (m.hand) {
     pushTrail(m.hand);
     if (planeMesh.visible) updatePickPlane();
