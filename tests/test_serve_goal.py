@@ -204,3 +204,23 @@ def test_a_second_client_is_told_the_first_one_s_goal_until_it_ends_or_is_stoppe
             assert late.link.welcome["goal"] == n["goal"] == late.link.goal
         assert slow.target_q is not None
         mover.stop()
+
+
+@pytest.mark.sim
+def test_a_spline_stream_through_a_session_tells_one_goal_per_target(served):
+    """A replan goes as REPLACE + SEGMENTs, the first ending short of the target: the
+    others are told the target once, with the hand the streamer was given."""
+    with exo.connect(session=True) as watcher, exo.connect(session=True) as mover:
+        seen = Notices(watcher)
+        p = fk_ref(mover.q_ref + np.radians([12.0, -8.0, 10.0]))
+        s = mover.streamer(min_interval=0.0, method="spline")
+        tg = s.target({"p": p.tolist(), "label": "gaze fixation"})
+        s.close(wait=True)
+        assert tg.status == "sent", tg.reason
+        ended = seen.wait(lambda n: n["goal"] is None, "clearing it")
+        assert ended["why"] == "motion ended"
+        goals = [n["goal"] for n in seen.items if n["goal"] is not None]
+        assert len(goals) == 1, goals
+        assert goals[0]["request"] == "REPLACE" and goals[0]["label"] == "gaze fixation"
+        assert goals[0]["hand"] == pytest.approx(p, abs=1e-6)
+        assert goals[0]["q"] == pytest.approx(tg.q, abs=1e-5)
