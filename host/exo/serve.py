@@ -172,16 +172,14 @@ class Server:
     def _note(self, text: str, request: str = "") -> None:
         """Said on stderr and to every client (request: the request it is about)."""
         self.say(f"exo serve: {text}")
-        data = _pack({"op": "note", "text": text, "request": request})
-        for c in self.clients:
-            if c.ready:
-                c.send(data)
+        self._to_all(_pack({"op": "note", "text": text, "request": request}))
 
     def _tell_goal(self, notice: dict[str, Any] | None) -> None:
         """A goal notice (exo.serve_goal) to every client."""
-        if notice is None:
-            return
-        data = _pack(notice)
+        if notice is not None:
+            self._to_all(_pack(notice))
+
+    def _to_all(self, data: bytes) -> None:
         for c in self.clients:
             if c.ready:
                 c.send(data)
