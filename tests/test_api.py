@@ -8,6 +8,7 @@ import os
 import re
 import subprocess
 import sys
+import threading
 import time
 from pathlib import Path
 
@@ -173,3 +174,19 @@ def test_readme_script_runs_against_exo_sim(arm_sim, tmp_path):
                        env=env, timeout=120)
     assert r.returncode == 0, r.stderr
     assert r.stdout.strip()
+
+
+def test_spline_stream_skips_a_replan_no_duration_makes_feasible(arm):
+    """From rest, a hand target whose replan cannot fit the asked duration is
+    skipped with the planner's reason (waiting changes nothing), and close()
+    returns instead of retrying for ever."""
+    p0 = arm.kin.fk(arm.q_ref)
+    s = arm.streamer(method="spline", duration=0.05)     # far too short for 5 cm
+    s.target({"p": (p0 + [0.05, 0.0, 0.0]).tolist()})
+    done = threading.Thread(target=s.close, daemon=True)
+    done.start()
+    done.join(60)
+    assert not done.is_alive(), "close() never returned"
+    assert [t.status for t in s.targets] == ["skipped"]
+    assert "shortest" in s.targets[0].reason or "speed" in s.targets[0].reason, s.targets[0].reason
+    assert arm.status().state == "IDLE"

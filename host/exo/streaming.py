@@ -226,6 +226,8 @@ class Streamer:
                     continue
             except Refused as e:
                 tg.status, tg.reason = "refused", str(e)
+            except Unreachable as e:          # no replan fits, even from rest
+                tg.status, tg.reason = "skipped", str(e)
             except ExoError as e:             # fault, link: ends the stream
                 tg.status, tg.reason = "refused", str(e)
                 self._error = e
@@ -243,8 +245,13 @@ class Streamer:
         self._replanner.rate = self.arm.clock.rate
         try:
             self.arm.request("REPLACE", lambda: self._replanner.send(tg.p, dur))
-        except PlanningError:
-            return None
+        except PlanningError as e:
+            t = self.arm.last_frame()
+            if t is not None and t["state"] in (MOVING, STOPPING):
+                return None             # from another moving state it may fit
+            # from rest nothing changes by waiting (a duration too short for the speed
+            # limits, a path out of reach): the target is skipped with the reason
+            raise Unreachable(str(e)) from None
         except Refused as e:
             # moving on a plan the host did not make (a joint target's MOVE): its state is
             # unknown here, so wait until the arm rests
