@@ -254,6 +254,12 @@ def _pieces(u0, u1, d0, d1):
     return hermite_coeffs(d0[0], d0[1] * w, d0[2] * w * w, d1[0], d1[1] * w, d1[2] * w * w)
 
 
+def first_knots(initial_segments: int = 2) -> np.ndarray:
+    """The knots fit_spline starts from: bisection only adds knots, so every fit
+    keeps these (and the path's exact q, dq/du, d2q/du2 there)."""
+    return np.linspace(0.0, 1.0, initial_segments + 1)
+
+
 def fit_spline(path: PathFn, error: ErrorFn, tolerance: float, *, max_segments: int = 64,
                initial_segments: int = 2, check_points: int = 24,
                safety: float = 0.97) -> SplineFit:
@@ -267,7 +273,7 @@ def fit_spline(path: PathFn, error: ErrorFn, tolerance: float, *, max_segments: 
     max_segments would be needed."""
     if not tolerance > 0:
         raise ValueError(f"tolerance must be positive, got {tolerance}")
-    u = np.linspace(0.0, 1.0, initial_segments + 1)
+    u = first_knots(initial_segments)
     data = np.stack(path(u))                 # (3, knots, n): q, dq, ddq as one array, fewer numpy calls
     tau = (np.arange(check_points) + 0.5) / check_points
     done_u0: list[np.ndarray] = []

@@ -21,7 +21,7 @@ from typing import Optional
 import numpy as np
 
 from .arm import DEFAULT_ARM3, ArmSpec
-from .fitting import FitError, Plan, fit_paper, fit_spline, position_speed_bounds
+from .fitting import FitError, Plan, first_knots, fit_paper, fit_spline, position_speed_bounds
 from .kinematics import (DEFAULT_SWIVEL, LIMIT_TOL, Exo3, HumanArm5, UnreachableError, _limit_messages,
                          _wrap_into)
 
@@ -43,6 +43,8 @@ PATH_SAMPLES = 257
 # crosses a singularity (hand through the shoulder-rotation axis).
 JUMP_RAD = 0.35
 PAPER_SAMPLES = 101          # IK samples the paper-method fit uses
+# duration_floor's relative shave: a recomputed path value may differ in its last bits.
+FLOOR_SLACK = 1e-9
 DEFAULT_TOLERANCE = 1e-4     # m, spline fit: hand path within 0.1 mm of the plan
 METHODS = ("spline", "paper")
 
@@ -136,6 +138,23 @@ def _finish(spec: ArmSpec, coeffs: np.ndarray, u_knots: np.ndarray, duration: Op
         raise PlanningError(f"a segment would last {longest:.1f} s, more than the board's "
                             f"{MAX_SEGMENT_DURATION:.0f} s; plan a shorter move")
     return Plan(spec.names, [(float(d * T), c) for d, c in zip(du, coeffs)], info)
+
+
+def duration_floor(spec: ArmSpec, dq_knots: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Durations (s) below which _finish refuses every fit_spline fit of a path,
+    from the path's dq/du at first_knots() alone (dq_knots (..., knots, n)): the
+    floor, and the joint and the knot index where it is reached, over the
+    leading axes. Every fit keeps first_knots() as knots with the path's exact
+    dq/du there; a segment that starts at such a knot has that value times its
+    width as its tau-derivative at 0, and the whole-segment speed bound is at
+    least that, so the plan needs at least |dq/du| / (SPEED_MARGIN v_max) s.
+    Shaved by FLOOR_SLACK against the last bits of a recomputed path value."""
+    need = np.abs(dq_knots[..., :-1, :]) / (SPEED_MARGIN * spec.v_max)   # the knots that start a segment
+    flat = need.reshape(need.shape[:-2] + (-1,))
+    i = flat.argmax(axis=-1)
+    floor = np.take_along_axis(flat, i[..., None], axis=-1)[..., 0] * (1 - FLOOR_SLACK)
+    knot, joint = np.divmod(i, need.shape[-1])
+    return floor, joint, knot
 
 
 def plan_joints(q_from, q_to, duration: Optional[float] = None, spec: ArmSpec = DEFAULT_ARM3) -> Plan:

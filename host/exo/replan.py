@@ -18,9 +18,9 @@ from typing import Any, Optional
 import numpy as np
 
 from . import protocol as P
-from .fitting import FitError, Plan, fit_spline, hermite_coeffs, poly_eval
-from .kinematics import Exo3
-from .planning import DEFAULT_TOLERANCE, LIMIT_MARGIN, SPEED_MARGIN, PlanningError, _finish
+from .fitting import FitError, Plan, first_knots, fit_spline, hermite_coeffs, poly_eval
+from .kinematics import Exo3, UnreachableError
+from .planning import DEFAULT_TOLERANCE, LIMIT_MARGIN, SPEED_MARGIN, PlanningError, _finish, duration_floor
 
 LEAD_TICKS = 3                    # ticks of margin beyond the latency and the host's own work
 LINK_LATENCY_S = 0.02             # s: one REPLACE frame at 115200 baud and its way through the OS
@@ -78,12 +78,22 @@ def hand_replan(arm: Exo3, q0, dq0, ddq0, p1, duration: Optional[float] = None,
     lo, hi = spec.q_min + LIMIT_MARGIN, spec.q_max - LIMIT_MARGIN
     base = max(float(np.max(1.875 * np.abs(q1 - q0) / (SPEED_MARGIN * spec.v_max))), 0.2)
     tries = [float(duration)] if duration is not None else [base * f for f in DURATION_FACTORS]
+    Ts = np.array(tries)[:, None]
+    zero = np.zeros(3)
+    curves = hermite_coeffs(p0, v0 * Ts, a0 * Ts * Ts, p1, zero, zero)   # (tries, 3, 6), normalised time
+    floors = _duration_floors(arm, curves, q0)
     last: Exception | None = None
-    for T in tries:
-        c = hermite_coeffs(p0, v0 * T, a0 * T * T, p1, np.zeros(3), np.zeros(3))   # (3, 6), normalised
+    for i, T in enumerate(tries):
+        c = curves[i]
+        if T < floors[0][i]:      # too fast at the fit's first knots: refused without the fit
+            j, u = floors[1][i], first_knots()[floors[2][i]]
+            last = PlanningError(f"duration {T:.3f} s is too short: {spec.names[j]} needs at least "
+                                 f"{floors[0][i]:.3f} s at {u:.0%} of the curve (over {SPEED_MARGIN:.0%} of its "
+                                 f"maximum speed)")
+            continue
 
         def curve(u, der=0):
-            return np.stack([poly_eval(c[k], u, der) for k in range(3)], axis=-1)
+            return poly_eval(c, np.asarray(u, float)[:, None], der)     # (len(u), 3)
 
         def path(u):
             q, dq, ddq = arm.ik_path(curve(u), curve(u, 1), curve(u, 2), q_ref=q0)
@@ -100,6 +110,19 @@ def hand_replan(arm: Exo3, q0, dq0, ddq0, p1, duration: Optional[float] = None,
             last = e
     raise PlanningError(f"no minimum-jerk replan to {p1.tolist()} within the limits from the present state "
                         f"(tried {', '.join(f'{t:.2f}' for t in tries)} s): {last}")
+
+
+def _duration_floors(arm: Exo3, curves: np.ndarray, q_ref: np.ndarray):
+    """planning.duration_floor of the joint paths of hand curves (m, 3, 6), all in
+    one pass; zero floors (every fit decides) when a knot is out of reach."""
+    u = first_knots()[:, None]
+    p, dp, ddp = (poly_eval(curves[:, None], u, der).reshape(-1, 3) for der in range(3))
+    try:
+        dq = arm.ik_path(p, dp, ddp, q_ref=q_ref)[1]
+    except UnreachableError:
+        m = len(curves)
+        return np.zeros(m), np.zeros(m, int), np.zeros(m, int)
+    return duration_floor(arm.spec, dq.reshape(len(curves), len(u), 3))
 
 
 class Replanner:
