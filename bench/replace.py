@@ -107,6 +107,7 @@ def _stream(lk, rp, targets, board_s: float, interval_s: float | None) -> dict:
         work.append(rp.work_s)
         sent += 1
         segs += len(plan.segments)
+    rp.wait()                # the last plan's SEGMENTs acknowledged
     t1 = lk.wait_telemetry(lambda t: True, WALL)
     return {"replans": sent, "segments": segs, "skipped": skipped, "skipped_s": skipped_s, "span_s": (t1["t_us"] - t0["t_us"]) / 1e6,
             "overruns": t1["overruns"] - over0, "fit_s_median": float(np.median(work)) if work else None,

@@ -12,6 +12,7 @@ appended as SEGMENTs."""
 from __future__ import annotations
 
 import time
+from concurrent.futures import Future, ThreadPoolExecutor
 from dataclasses import dataclass
 from typing import Any, Optional
 
@@ -20,6 +21,7 @@ import numpy as np
 from . import protocol as P
 from .fitting import FitError, Plan, first_knots, fit_spline, hermite_coeffs, poly_eval
 from .kinematics import Exo3, UnreachableError
+from .link import Nak
 from .planning import DEFAULT_TOLERANCE, LIMIT_MARGIN, SPEED_MARGIN, PlanningError, _finish, duration_floor
 
 LEAD_TICKS = 3                    # ticks of margin beyond the latency and the host's own work
@@ -138,6 +140,11 @@ class Replanner:
         self.sent: SentPlan | None = None
         self.work_s = 0.05        # wall s the last replan took (its fit), kept as a running estimate
         self.reply_s = self.latency   # wall s from a REPLACE to its reply, a running estimate
+        self.segment_s = self.latency  # wall s from a SEGMENT to its reply, a running estimate
+        # The SEGMENTs that finish the last plan go from this thread while the next one is planned.
+        self._sender = ThreadPoolExecutor(max_workers=1, thread_name_prefix="exo-replan")
+        self._tail: Future | None = None
+        self._tail_segments = 0
 
     def _board_now_us(self, tel: dict) -> int:
         return int(tel["t_us"] + (time.monotonic() - tel["host_time"]) * self.rate * 1e6)
@@ -151,14 +158,19 @@ class Replanner:
 
     def send(self, p1, duration: Optional[float] = None) -> Plan:
         """Replan to hand position p1 (m) from the hand's state a few ticks ahead and send
-        it; the Plan sent. Raises PlanningError (nothing sent) or the link's Nak."""
+        it; the Plan sent. Returns once its REPLACE is acknowledged: the SEGMENTs that
+        finish it go on in the background while the caller plans the next (the host
+        knows what it sent); the next send, or wait(), waits for them and raises their
+        refusal. Raises PlanningError (nothing sent) or the link's Nak."""
         for attempt in range(TOO_LATE_RETRIES + 1):
             tel = self.link.last_telemetry
             if tel is None:
                 tel = self.link.next_telemetry(timeout=2.0)
             reach_s = max(self.latency, REPLY_MARGIN * self.reply_s)
+            # the REPLACE goes after the last plan's SEGMENTs still on their way
+            tail_s = self._tail_segments * self.segment_s if self._tail is not None and not self._tail.done() else 0.0
             lead_us = (LEAD_TICKS * self.tick_us
-                       + (reach_s + 2 * self.work_s * (1 + attempt)) * self.rate * 1e6)
+                       + (reach_s + tail_s + 2 * self.work_s * (1 + attempt)) * self.rate * 1e6)
             at = self._unwrap(self._board_now_us(tel)) + int(lead_us)
             if self.sent is not None:
                 # not before the last switch: up to there the board runs a plan the host no longer keeps
@@ -173,6 +185,7 @@ class Replanner:
             started = time.monotonic()
             plan = hand_replan(self.arm, q0, dq0, ddq0, p1, duration, self.tolerance)
             self.work_s = 0.5 * self.work_s + 0.5 * (time.monotonic() - started)
+            self.wait()           # stop-and-wait: the last plan's SEGMENTs first
             (d0, c0), rest = plan.segments[0], plan.segments[1:]
             sent_at = time.monotonic()
             try:
@@ -188,7 +201,35 @@ class Replanner:
                 self.reply_s = 0.5 * self.reply_s + 0.5 * (time.monotonic() - sent_at)
             self.sent = SentPlan(at, list(plan.segments))
             if rest:
-                self.link.send_plan(rest, start=False)
+                self._tail, self._tail_segments = self._sender.submit(self._send_tail, rest), len(rest)
             return plan
         raise AssertionError("unreachable")   # the loop returns or raises
+
+    def _send_tail(self, segments: list) -> None:
+        started = time.monotonic()
+        self.link.send_plan(segments, start=False)
+        self.segment_s = 0.5 * self.segment_s + 0.5 * (time.monotonic() - started) / len(segments)
+
+    def forget(self) -> None:
+        """The board is given a plan the host did not make (a MOVE): the last plan's
+        SEGMENTs are waited for (a refusal of theirs no longer matters) and the next
+        replan starts from the board's reference."""
+        try:
+            self.wait()
+        except Nak:
+            pass
+        self.sent = None
+
+    def wait(self) -> None:
+        """Until the SEGMENTs that finish the last plan are acknowledged. Raises the
+        link's Nak (or error) for one of them: the board then runs only part of that
+        plan, so the next replan starts from the board's reference."""
+        tail, self._tail = self._tail, None
+        if tail is None:
+            return
+        try:
+            tail.result()
+        except BaseException:
+            self.sent = None
+            raise
 

@@ -244,7 +244,7 @@ class Streamer:
         if self.method == "spline" and tg.p is not None:
             return self._send_spline(tg, dur)
         if self._replanner is not None:
-            self._replanner.sent = None     # the board's own MOVE: the host's plan no longer runs
+            self._replanner.forget()        # the board's own MOVE: the host's plan no longer runs
         if dur:
             return self.arm.send_move(tg.q, float(dur))
         try:
@@ -271,6 +271,8 @@ class Streamer:
         self._worker.join()
         if self._error is not None:
             raise self._error
+        if self._replanner is not None:     # the last replan's SEGMENTs acknowledged, or their refusal
+            self.arm.request("SEGMENT", self._replanner.wait)
         if wait:
             sent = [t for t in self.targets if t.status == "sent"]
             if sent:
