@@ -148,9 +148,9 @@ def run_group(ctx: dict) -> dict[str, Result]:
 
 
 def _yield_stretch(cycles: Path, core: list[str], out: Path, joints: int) -> Result:
-    """A board move from rest, then the benchmark's host segments, with the marks around the stretches
-    between the core's yields (where the board runs a due tick): under one 1 kHz period, no tick waits a
-    period for a MOVE or a SEGMENT."""
+    """A board move from rest, then the benchmark's host segments and a REPLACE mid-motion, with the
+    marks around the stretches between the core's yields (where the board runs a due tick): under one
+    1 kHz period, no tick waits a period for a MOVE, a SEGMENT or a REPLACE."""
     try:
         r = _tick_variant(cycles, core, out / f"tick{joints}_yields.elf", joints, ["-DBENCH_YIELDS"],
                           f"the {joints}-joint yield benchmark")
@@ -159,8 +159,9 @@ def _yield_stretch(cycles: Path, core: list[str], out: Path, joints: int) -> Res
     if r["refused"]:
         return Result(None, "not measured: the board refused the benchmark move or a segment", detail=r)
     return Result(r["tick"]["worst"], f"tick_bench.c with BENCH_YIELDS: {r['ticks']} stretches over a move "
-                  f"from rest (build, conversion) and the benchmark's segments (validation, continuity check, "
-                  f"conversion), median {r['tick']['median']:,}; "
+                  f"from rest (build, conversion), the benchmark's segments (validation, continuity check, "
+                  f"conversion) and a REPLACE in the last of them (the state at the instant, continuity, check), "
+                  f"median {r['tick']['median']:,}; "
                   f"target: one period of a 1 kHz tick", detail=r)
 
 

@@ -25,8 +25,8 @@ uint16_t persist_read(uint8_t *blob, uint16_t max) { (void)blob; (void)max; retu
 /* -DBENCH_TELEMETRY=0 / 1: no telemetry, or a frame every tick (default: the
  * board's default rate); the difference of the two is a frame's cost.
  * -DBENCH_YIELDS: the marks frame the stretches between the core's yields
- * while a board move from rest and each segment are checked and queued,
- * not the ticks. -DBENCH_STOP: they frame one planner_stop() halfway through
+ * while a board move from rest, each segment and a REPLACE mid-motion are
+ * checked and queued, not the ticks. -DBENCH_STOP: they frame one planner_stop() halfway through
  * a board move (a STOP, or the smooth stop of a fault, built in the tick). */
 #ifdef BENCH_YIELDS
 #include "yield.h"
@@ -50,6 +50,7 @@ static void marked_move(const real_t *from, real_t by)
     GPIOR0 = 2;
     core_set_yield(0);
 }
+
 #elif defined(BENCH_STOP)
 #define TICK_MARK 0
 #else
@@ -75,6 +76,37 @@ static void tick(uint32_t *now, uint8_t mark)
     while (core_tx(sink, sizeof sink)) {}
     core_state.last_rx_us = *now;   /* the host is alive */
 }
+
+#ifdef BENCH_YIELDS
+/* A REPLACE mid-motion: ticks until the plan is ahead_ticks into its last
+ * segment (last, from plan time start_us, ending at rest), then the plan from
+ * two ticks on replaced with a segment from the state there to rest a little
+ * further on (the plan time after n ticks from planner_start is n periods). */
+static segment_t replacement;
+
+static void marked_replace(uint32_t *now, const segment_t *last, uint32_t start_us, uint16_t ahead_ticks)
+{
+    const uint32_t period = core_tick_period_us();
+    uint32_t ticks = 0;
+    for (; ticks < start_us / period + ahead_ticks; ticks++)
+        tick(now, 0);
+    const real_t tau = ((real_t)((ticks + 2) * period) - (real_t)start_us) / (last->duration * 1e6f);
+    replacement.duration = 0.5f;
+    for (uint8_t j = 0; j < CORE_JOINTS; j++) {
+        real_t q, v, a;
+        quintic_eval(last->c[j], last->duration, tau, &q, &v, &a);
+        quintic_from_boundary(q, v, a, q + 0.3f * v * replacement.duration, 0, 0, replacement.duration,
+                              replacement.c[j]);
+    }
+    uint8_t bad;
+    core_set_yield(stretch_ends);
+    GPIOR0 = 1;
+    if (planner_replace((int32_t)(2 * period), &replacement, &bad) != 0)
+        GPIOR1 = 0xEE;
+    GPIOR0 = 2;
+    core_set_yield(0);
+}
+#endif
 
 int main(void)
 {
@@ -147,6 +179,11 @@ int main(void)
 #endif
     }
     planner_start();
+#ifdef BENCH_YIELDS
+    /* a fifth of the way into the last segment */
+    marked_replace(&now, &seg, (uint32_t)((BENCH_SEGMENTS - 1) * seg.duration * 1e6f),
+                   (uint16_t)(seg.duration * 0.2e6f / core_tick_period_us()));
+#endif
     for (int i = 0; i < 1200 && planner_mode() != PLAN_IDLE; i++)
         tick(&now, TICK_MARK);
     if (core_state.state == ARM_FAULT || core_state.faults) GPIOR1 = 0xEF;
