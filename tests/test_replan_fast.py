@@ -199,3 +199,17 @@ def test_the_lead_covers_the_segments_still_on_the_line(monkeypatch):
     second.join(30)
     replaces = [t for k, t in lk.sent if k == "REPLACE"]
     assert replaces[1] - first >= n_tail * 0.3e6
+
+
+def test_the_lead_leaves_the_first_segment_its_round_trip():
+    """The plan's own first SEGMENT is queued by the instant (a stall after the REPLACE
+    still has the first segment's duration before the board's queue runs dry)."""
+    arm = Exo3()
+    q = np.array([-0.5, 0.7, 1.0])
+    lk = GatedLink(q)
+    lk.gate.set()
+    rp = R.Replanner(lk, arm)
+    rp.work_s, rp.reply_s, rp.segment_s = 0.0, 0.0, 0.3
+    t_ask = lk.last_telemetry["t_us"] + (time.monotonic() - lk.last_telemetry["host_time"]) * 1e6
+    rp.send(two_segment_targets(arm, q)[0])
+    assert lk.sent[0][1] - t_ask >= 0.3e6 + rp.latency * 1e6

@@ -167,8 +167,11 @@ class Replanner:
             if tel is None:
                 tel = self.link.next_telemetry(timeout=2.0)
             reach_s = max(self.latency, REPLY_MARGIN * self.reply_s)
-            # the REPLACE goes after the last plan's SEGMENTs still on their way
-            tail_s = self._tail_segments * self.segment_s if self._tail is not None and not self._tail.done() else 0.0
+            # The REPLACE goes after the last plan's SEGMENTs still on their way; and its own
+            # first SEGMENT should be queued by the instant, so that a host stall then still
+            # has the first segment's duration before the queue runs dry (a BAD_STATE).
+            pending = self._tail_segments if self._tail is not None and not self._tail.done() else 0
+            tail_s = (pending + 1) * self.segment_s
             lead_us = (LEAD_TICKS * self.tick_us
                        + (reach_s + tail_s + 2 * self.work_s * (1 + attempt)) * self.rate * 1e6)
             at = self._unwrap(self._board_now_us(tel)) + int(lead_us)
