@@ -8,7 +8,8 @@ the kinematics and fits, as plan_reach does, the joint-space spline whose
 hand path stays within the tolerance of the Cartesian minimum-jerk curve
 from that state to the target at rest (the straight line when the hand
 rests). The first segment goes as REPLACE at the instant, the rest are
-appended as SEGMENTs."""
+appended as SEGMENTs from a worker thread while the caller plans its next
+target (docs/replan.md, "How fast")."""
 from __future__ import annotations
 
 import time
