@@ -7,8 +7,9 @@ real board). exo.replan.Replanner streams seeded hand targets (where joint
 angles within a few degrees of the start put the hand) as Cartesian
 minimum-jerk replans, each one REPLACE plus the SEGMENTs that finish it.
 
-1. Throughput, at the default tick: replans back to back (the next as soon
-   as the last one's frames are acknowledged) for THROUGHPUT_S board
+1. Throughput, at the default tick: replans back to back (the next planned
+   as soon as the last one's REPLACE is acknowledged, while its SEGMENTs are
+   on the line, and sent after their ACKs) for THROUGHPUT_S board
    seconds: replacement segments accepted (REPLACE and its SEGMENTs) per
    board second, with where the time went (the line, the board's replies,
    the host).
@@ -180,7 +181,7 @@ def run_group(ctx: dict) -> dict[str, Result]:
             f"{fast['span_s']:.1f} board s at tick_hz {fast['tick_hz']}, back to back ({fast['skipped']} targets "
             f"no replan reached, each a few fits lost); per replan {per * 1e3:.1f} ms: the line "
             f"{line * 1e3:.1f} ms (requests and ACKs), the board's replies {board_ms * 1e3:.1f} ms (trace "
-            f"medians of this run), the host {host * 1e3:.1f} ms (its fit, median {fast['fit_s_median'] * 1e3:.1f} ms "
+            f"medians of this run), the host {host * 1e3:.1f} ms (what the line does not hide of its fit, median {fast['fit_s_median'] * 1e3:.1f} ms "
             f"wall; the fits of targets no replan reached, {fast['skipped_s'] * SPEED / fast['replans'] * 1e3:.1f} ms; "
             f"its way through the OS); requests {fast['requests']}; {fast['overruns']} late ticks"
             + fault_text, baseline="issue 18: ~20 segments a second (SEGMENT checked in 43.7 ms)", detail=fast)
