@@ -236,4 +236,3 @@ class Replanner:
         except BaseException:
             self.sent = None
             raise
-

@@ -243,8 +243,8 @@ class Streamer:
         Method spline: hand targets go as Cartesian minimum-jerk replans (_send_spline)."""
         if self.method == "spline" and tg.p is not None:
             return self._send_spline(tg, dur)
-        if self._replanner is not None:
-            self._replanner.forget()        # the board's own MOVE: the host's plan no longer runs
+        if self._replanner is not None:     # the board's own MOVE: the host's plan no longer runs
+            self.arm.request("SEGMENT", self._replanner.forget)
         if dur:
             return self.arm.send_move(tg.q, float(dur))
         try:
