@@ -12,6 +12,7 @@ appended as SEGMENTs from a worker thread while the caller plans its next
 target (docs/replan.md, "How fast")."""
 from __future__ import annotations
 
+import threading
 import time
 from concurrent.futures import Future, ThreadPoolExecutor
 from dataclasses import dataclass
@@ -205,11 +206,16 @@ class Replanner:
                 self.reply_s = 0.5 * self.reply_s + 0.5 * (time.monotonic() - sent_at)
             self.sent = SentPlan(at, list(plan.segments))
             if rest:
-                self._tail, self._tail_segments = self._sender.submit(self._send_tail, rest), len(rest)
+                running = threading.Event()
+                self._tail, self._tail_segments = self._sender.submit(self._send_tail, rest, running), len(rest)
+                # Until the sender runs: it then keeps the interpreter until it blocks writing its
+                # first frame, which would otherwise wait for the caller's next fit to let it go.
+                running.wait()
             return plan
         raise AssertionError("unreachable")   # the loop returns or raises
 
-    def _send_tail(self, segments: list) -> None:
+    def _send_tail(self, segments: list, running: threading.Event) -> None:
+        running.set()
         started = time.monotonic()
         self.link.send_plan(segments, start=False)
         self.segment_s = 0.5 * self.segment_s + 0.5 * (time.monotonic() - started) / len(segments)
