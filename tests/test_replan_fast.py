@@ -213,3 +213,31 @@ def test_the_lead_leaves_the_first_segment_its_round_trip():
     t_ask = lk.last_telemetry["t_us"] + (time.monotonic() - lk.last_telemetry["host_time"]) * 1e6
     rp.send(two_segment_targets(arm, q)[0])
     assert lk.sent[0][1] - t_ask >= 0.3e6 + rp.latency * 1e6
+
+
+def test_a_stream_s_close_raises_the_last_replan_s_refused_segment():
+    """exo's Streamer (method spline) waits for the last replan's SEGMENTs at close
+    and raises their refusal as the API's Refused."""
+    from types import SimpleNamespace
+
+    from exo.errors import Refused
+    from exo.session import Arm
+    from exo.streaming import Streamer
+    arm = Exo3()
+    q = np.array([-0.5, 0.7, 1.0])
+    lk = GatedLink(q)
+    lk.refuse = Nak("SEGMENT 1 of 1", P.ST["SPEED"], 1)
+    lk.last_telemetry["state"] = 2                      # moving
+    fake = SimpleNamespace(kin=arm, n=3, spec=arm.spec, link=lk, q_ref=q, clock=SimpleNamespace(rate=1.0),
+                           joint_target=lambda qt: np.asarray(qt), record_motion=lambda m: None,
+                           _started_motion=False)
+    fake.request = lambda what, fn: Arm.request(fake, what, fn)
+    fake.convert_error = lambda what, e: Arm.convert_error(fake, what, e)
+    s = Streamer(fake, min_interval=0.0, method="spline")
+    tg = s.target(two_segment_targets(arm, q)[0].tolist())
+    time.sleep(0.2)
+    assert [k for k, _ in lk.sent] == ["REPLACE"]      # sent; its SEGMENT held at the gate
+    lk.gate.set()
+    with pytest.raises(Refused, match="SEGMENT 1 of 1"):
+        s.close(wait=False)
+    assert tg.status == "sent"
