@@ -8,19 +8,23 @@ the kinematics and fits, as plan_reach does, the joint-space spline whose
 hand path stays within the tolerance of the Cartesian minimum-jerk curve
 from that state to the target at rest (the straight line when the hand
 rests). The first segment goes as REPLACE at the instant, the rest are
-appended as SEGMENTs."""
+appended as SEGMENTs from a worker thread while the caller plans its next
+target (docs/replan.md, "How fast")."""
 from __future__ import annotations
 
+import threading
 import time
+from concurrent.futures import Future, ThreadPoolExecutor
 from dataclasses import dataclass
 from typing import Any, Optional
 
 import numpy as np
 
 from . import protocol as P
-from .fitting import FitError, Plan, fit_spline, hermite_coeffs, poly_eval
-from .kinematics import Exo3
-from .planning import DEFAULT_TOLERANCE, LIMIT_MARGIN, SPEED_MARGIN, PlanningError, _finish
+from .fitting import FitError, Plan, first_knots, fit_spline, hermite_coeffs, poly_eval
+from .kinematics import Exo3, UnreachableError
+from .link import Nak
+from .planning import DEFAULT_TOLERANCE, LIMIT_MARGIN, SPEED_MARGIN, PlanningError, _finish, duration_floor
 
 LEAD_TICKS = 3                    # ticks of margin beyond the latency and the host's own work
 LINK_LATENCY_S = 0.02             # s: one REPLACE frame at 115200 baud and its way through the OS
@@ -78,12 +82,22 @@ def hand_replan(arm: Exo3, q0, dq0, ddq0, p1, duration: Optional[float] = None,
     lo, hi = spec.q_min + LIMIT_MARGIN, spec.q_max - LIMIT_MARGIN
     base = max(float(np.max(1.875 * np.abs(q1 - q0) / (SPEED_MARGIN * spec.v_max))), 0.2)
     tries = [float(duration)] if duration is not None else [base * f for f in DURATION_FACTORS]
+    Ts = np.array(tries)[:, None]
+    zero = np.zeros(3)
+    curves = hermite_coeffs(p0, v0 * Ts, a0 * Ts * Ts, p1, zero, zero)   # (tries, 3, 6), normalised time
+    floors = _duration_floors(arm, curves, q0)
     last: Exception | None = None
-    for T in tries:
-        c = hermite_coeffs(p0, v0 * T, a0 * T * T, p1, np.zeros(3), np.zeros(3))   # (3, 6), normalised
+    for i, T in enumerate(tries):
+        c = curves[i]
+        if T < floors[0][i]:      # too fast at the fit's first knots: refused without the fit
+            j, u = floors[1][i], first_knots()[floors[2][i]]
+            last = PlanningError(f"duration {T:.3f} s is too short: {spec.names[j]} needs at least "
+                                 f"{floors[0][i]:.3f} s at {u:.0%} of the curve (over {SPEED_MARGIN:.0%} of its "
+                                 f"maximum speed)")
+            continue
 
         def curve(u, der=0):
-            return np.stack([poly_eval(c[k], u, der) for k in range(3)], axis=-1)
+            return poly_eval(c, np.asarray(u, float)[:, None], der)     # (len(u), 3)
 
         def path(u):
             q, dq, ddq = arm.ik_path(curve(u), curve(u, 1), curve(u, 2), q_ref=q0)
@@ -102,6 +116,19 @@ def hand_replan(arm: Exo3, q0, dq0, ddq0, p1, duration: Optional[float] = None,
                         f"(tried {', '.join(f'{t:.2f}' for t in tries)} s): {last}")
 
 
+def _duration_floors(arm: Exo3, curves: np.ndarray, q_ref: np.ndarray):
+    """planning.duration_floor of the joint paths of hand curves (m, 3, 6), all in
+    one pass; zero floors (every fit decides) when a knot is out of reach."""
+    u = first_knots()[:, None]
+    p, dp, ddp = (poly_eval(curves[:, None], u, der).reshape(-1, 3) for der in range(3))
+    try:
+        dq = arm.ik_path(p, dp, ddp, q_ref=q_ref)[1]
+    except UnreachableError:
+        m = len(curves)
+        return np.zeros(m), np.zeros(m, int), np.zeros(m, int)
+    return duration_floor(arm.spec, dq.reshape(len(curves), len(u), 3))
+
+
 class Replanner:
     """Streams hand targets to a board as REPLACE + SEGMENTs (see the module doc).
     link: an open exo.link.Link after HELLO; arm: the Exo3 kinematics; rate: board
@@ -115,6 +142,11 @@ class Replanner:
         self.sent: SentPlan | None = None
         self.work_s = 0.05        # wall s the last replan took (its fit), kept as a running estimate
         self.reply_s = self.latency   # wall s from a REPLACE to its reply, a running estimate
+        self.segment_s = self.latency  # wall s from a SEGMENT to its reply, a running estimate
+        # The SEGMENTs that finish the last plan go from this thread while the next one is planned.
+        self._sender = ThreadPoolExecutor(max_workers=1, thread_name_prefix="exo-replan")
+        self._tail: Future | None = None
+        self._tail_segments = 0
 
     def _board_now_us(self, tel: dict) -> int:
         return int(tel["t_us"] + (time.monotonic() - tel["host_time"]) * self.rate * 1e6)
@@ -128,14 +160,22 @@ class Replanner:
 
     def send(self, p1, duration: Optional[float] = None) -> Plan:
         """Replan to hand position p1 (m) from the hand's state a few ticks ahead and send
-        it; the Plan sent. Raises PlanningError (nothing sent) or the link's Nak."""
+        it; the Plan sent. Returns once its REPLACE is acknowledged: the SEGMENTs that
+        finish it go on in the background while the caller plans the next (the host
+        knows what it sent); the next send, or wait(), waits for them and raises their
+        refusal. Raises PlanningError (nothing sent) or the link's Nak."""
         for attempt in range(TOO_LATE_RETRIES + 1):
             tel = self.link.last_telemetry
             if tel is None:
                 tel = self.link.next_telemetry(timeout=2.0)
             reach_s = max(self.latency, REPLY_MARGIN * self.reply_s)
+            # The REPLACE goes after the last plan's SEGMENTs still on their way; and its own
+            # first SEGMENT should be queued by the instant, so that a host stall then still
+            # has the first segment's duration before the queue runs dry (a BAD_STATE).
+            pending = self._tail_segments if self._tail is not None and not self._tail.done() else 0
+            tail_s = (pending + 1) * self.segment_s
             lead_us = (LEAD_TICKS * self.tick_us
-                       + (reach_s + 2 * self.work_s * (1 + attempt)) * self.rate * 1e6)
+                       + (reach_s + tail_s + 2 * self.work_s * (1 + attempt)) * self.rate * 1e6)
             at = self._unwrap(self._board_now_us(tel)) + int(lead_us)
             if self.sent is not None:
                 # not before the last switch: up to there the board runs a plan the host no longer keeps
@@ -150,6 +190,7 @@ class Replanner:
             started = time.monotonic()
             plan = hand_replan(self.arm, q0, dq0, ddq0, p1, duration, self.tolerance)
             self.work_s = 0.5 * self.work_s + 0.5 * (time.monotonic() - started)
+            self.wait()           # stop-and-wait: the last plan's SEGMENTs first
             (d0, c0), rest = plan.segments[0], plan.segments[1:]
             sent_at = time.monotonic()
             try:
@@ -165,7 +206,39 @@ class Replanner:
                 self.reply_s = 0.5 * self.reply_s + 0.5 * (time.monotonic() - sent_at)
             self.sent = SentPlan(at, list(plan.segments))
             if rest:
-                self.link.send_plan(rest, start=False)
+                running = threading.Event()
+                self._tail, self._tail_segments = self._sender.submit(self._send_tail, rest, running), len(rest)
+                # Until the sender runs: it then keeps the interpreter until it blocks writing its
+                # first frame, which would otherwise wait for the caller's next fit to let it go.
+                running.wait()
             return plan
         raise AssertionError("unreachable")   # the loop returns or raises
 
+    def _send_tail(self, segments: list, running: threading.Event) -> None:
+        running.set()
+        started = time.monotonic()
+        self.link.send_plan(segments, start=False)
+        self.segment_s = 0.5 * self.segment_s + 0.5 * (time.monotonic() - started) / len(segments)
+
+    def forget(self) -> None:
+        """The board is given a plan the host did not make (a MOVE): the last plan's
+        SEGMENTs are waited for (a refusal of theirs no longer matters) and the next
+        replan starts from the board's reference."""
+        try:
+            self.wait()
+        except Nak:
+            pass
+        self.sent = None
+
+    def wait(self) -> None:
+        """Until the SEGMENTs that finish the last plan are acknowledged. Raises the
+        link's Nak (or error) for one of them: the board then runs only part of that
+        plan, so the next replan starts from the board's reference."""
+        tail, self._tail = self._tail, None
+        if tail is None:
+            return
+        try:
+            tail.result()
+        except BaseException:
+            self.sent = None
+            raise

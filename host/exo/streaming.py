@@ -269,8 +269,8 @@ class Streamer:
         Method spline: hand targets go as Cartesian minimum-jerk replans (_send_spline)."""
         if self.method == "spline" and tg.p is not None:
             return self._send_spline(tg, dur)
-        if self._replanner is not None:
-            self._replanner.sent = None     # the board's own MOVE: the host's plan no longer runs
+        if self._replanner is not None:     # the board's own MOVE: the host's plan no longer runs
+            self.arm.request("SEGMENT", self._replanner.forget)
         if dur:
             return self.arm.send_move(tg.q, float(dur))
         try:
@@ -297,6 +297,8 @@ class Streamer:
         self._worker.join()
         if self._error is not None:
             raise self._error
+        if self._replanner is not None:     # the last replan's SEGMENTs acknowledged, or their refusal
+            self.arm.request("SEGMENT", self._replanner.wait)
         if wait:
             sent = [t for t in self.targets if t.status == "sent"]
             if sent:
