@@ -379,7 +379,7 @@ static uint8_t stop_from_end(const slot_t *s, slot_t *d)
     stop_joint_t o[CORE_JOINTS];
     for (uint8_t j = 0; j < CORE_JOINTS; j++) {
         const int32_t *m = s->m[j];
-        const int32_t d1 = m[1] + (m[2] << 1) + times3(m[3]) + (m[4] << 2) + times5(m[5]);
+        const int32_t d1 = m[1] + 2 * m[2] + times3(m[3]) + 4 * m[4] + times5(m[5]);
         const int32_t d2 = (m[2] >> 2) + (times3(m[3]) >> 2) + (times3(m[4]) >> 1) + (times5(m[5]) >> 1);
         const int32_t v = shift_round(fx_mulhi(d1, s->vk), (int8_t)(s->vz + s->e[j]));
         if (!stop_joint(&o[j], trajectory_end_q(s, j), v, d2, s->e[j], s->vz, r2))

@@ -153,7 +153,9 @@ uint32_t trajectory_tau(const slot_t *s, uint32_t us)
 
 static int32_t shifted(int32_t x, int8_t z)
 {
-    return z >= 0 ? x << z : x >> -z;
+    /* x * 2^z; the left shift through unsigned, as C leaves it undefined
+     * for negative x (the same instruction) */
+    return z >= 0 ? (int32_t)((uint32_t)x << z) : x >> -z;
 }
 
 void trajectory_eval(const slot_t *s, uint8_t j, uint32_t t, int32_t *q, int32_t *v)

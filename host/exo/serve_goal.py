@@ -90,6 +90,9 @@ class Goals:
         if name == "START":
             pending, self._pending = self._pending, None
             return self._set(dict(pending, seq=seq), "started") if pending else None
+        if (name == "SEGMENT" and not meta and state in RUNNING and self.current is not None
+                and self.current["client"] == client):
+            return None     # the rest of the plan under way (a replan's or a long reach's later segments)
         if name == "MOVE":
             end = _numbers(fields.get("q"), self.n)
         else:

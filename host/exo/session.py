@@ -26,7 +26,7 @@ from .link import Link, LinkError, LinkLost, LinkTimeout, Nak, VersionMismatch
 from .motion import (DISABLED, EV_CLEARED, EV_FAULT, FAULT, HOLDING, IDLE, MOVING, STOPPING, Clock, Motion,
                      MotionResult, Progress, Tracker, follow)
 from .planning import PlanningError, plan_joints, plan_reach
-from .streaming import Streamer, StreamTarget, hand_target
+from .streaming import Streamer, StreamTarget, attach_goal, hand_target
 
 MIN_HEARTBEAT = 0.002   # wall s: no faster, however fast a simulator runs
 HEARTBEAT = 0.15         # wall s between heartbeats at real time (board host timeout: 0.5 s by default)
@@ -534,7 +534,8 @@ class Arm:
         cap = int(self.info.get("queue_capacity", 1))
         segs = plan.segments
         first, rest = segs[:cap], segs[cap:]
-        self.request("SEGMENT", lambda: self.link.send_plan(first, start=False))
+        with attach_goal(self.link, q=plan.end, hand=target_p):   # what a session's other clients see
+            self.request("SEGMENT", lambda: self.link.send_plan(first, start=False))
         ack = self.request("START", self.link.start)
         self._started_motion = True
         motion = Motion(kind, plan.end, plan, plan.duration, time.monotonic(), target_p, ack_seq=ack.seq)

@@ -104,7 +104,7 @@ def _numbers(v: Any, n: int, what: str) -> np.ndarray:
     return a
 
 
-def _goal_meta(link: Any, **meta: Any) -> Any:
+def attach_goal(link: Any, **meta: Any) -> Any:
     """Tell a shared session what a target is (its goal notice, exo.serve_goal); nothing
     to tell on a port of one's own."""
     attach = getattr(link, "goal_meta", None)
@@ -209,7 +209,7 @@ class Streamer:
                 self._pending = None
                 self._last_sent = time.monotonic()
             try:
-                with _goal_meta(self.arm.link, label=tg.label, hand=tg.p, q=tg.q, gaze=tg.gaze):
+                with attach_goal(self.arm.link, label=tg.label, hand=tg.p, q=tg.q, gaze=tg.gaze):
                     ack = self._send(tg, dur)
                 if ack is not None:
                     tg.status, tg.sent_at = "sent", time.monotonic()
