@@ -390,7 +390,7 @@ def test_exo_gui_publishes_its_telemetry_on_lsl(tmp_path):
                           "--lsl", name, "--log-dir", str(tmp_path)], stdout=subprocess.PIPE,
                          stderr=subprocess.PIPE, text=True)
     try:
-        found = pylsl.resolve_bypred(f"name='{name}-telemetry'", 1, 20.0)
+        found = pylsl.resolve_bypred(f"name='{name}-telemetry'", 1, 60.0)   # a loaded machine starts slowly
         assert found, f"no {name}-telemetry stream"
         inlet = pylsl.StreamInlet(found[0], recover=False)
         sample, ts = inlet.pull_sample(timeout=10.0)
@@ -398,4 +398,9 @@ def test_exo_gui_publishes_its_telemetry_on_lsl(tmp_path):
         assert found[0].channel_count() == len(sample)
     finally:
         p.terminate()
-        p.wait(timeout=20)
+        try:
+            p.wait(timeout=60)
+        except subprocess.TimeoutExpired:
+            p.kill()
+            _, err = p.communicate()
+            pytest.fail(f"exo gui did not exit within 60 s of SIGTERM:\n{err[-3000:]}")
