@@ -33,7 +33,9 @@ F_CPU = 16e6
 TELEMETRY_HZ = 200
 SIM_S = 600.0
 LATENCY_REQUESTS = 120
-MOVE_IN_MOTION_PER_RUN = 20   # moves sent mid-move, half onward, half reversing
+# rounds of the MOVE latency runs: two moves from rest each, and one sent mid-move, onward and reversing in
+# turn; so 3 joints: 80 from rest, 20 onward, 20 reversing; 5 joints: 20 from rest
+MOVE_ROUNDS = {3: 40, 5: 10}
 HEARTBEAT = 0.04          # wall s
 # simulated ms: simavr at speed 0 ran 6x real time here, where the board's 0.5 s is 80 ms of wall clock
 # and a busy host's heartbeat missed it once in a 10-minute run (HOST_SILENT); no figure is about silence
@@ -125,10 +127,11 @@ def _latency_run() -> dict:
     return lat
 
 
-def _move_latency_run(joints: int, rounds: int) -> dict[str, list[float]]:
+def _move_latency_run(joints: int, rounds: int) -> dict[str, list[tuple[float, float]]]:
     """Board MOVEs with the harness's UART trace: from rest to a new pose, and while the arm moves
     (`rounds` of them, alternately onward past the goal and back towards the start,
-    sent 20 to 300 ms into the move): request to ACK, by kind."""
+    sent 20 to 300 ms into the move): by kind, (request to ACK, the board's work on it) in ms
+    (avrsim.trace_replies with split: the rest is the ACK waiting in the send path)."""
     from exo import avrsim
     from exo.link import Link, Nak
     trace = ensure_build() / f"move_trace_j{joints}.txt"
@@ -149,7 +152,7 @@ def _move_latency_run(joints: int, rounds: int) -> dict[str, list[float]]:
                 a = rng.uniform(0.3, 0.45, joints)
                 b = rng.uniform(0.55, 0.7, joints)
                 start, goal = (a, b) if i % 2 == 0 else (b, a)
-                t = lk.wait_telemetry(lambda t: t["state"] == IDLE, WALL)
+                lk.wait_telemetry(lambda t: t["state"] == IDLE, WALL)
                 lk.move(pose(start))
                 kinds.append("MOVE_rest")
                 lk.wait_telemetry(lambda t: t["state"] == IDLE, WALL * 2)
@@ -168,12 +171,23 @@ def _move_latency_run(joints: int, rounds: int) -> dict[str, list[float]]:
                 kinds.append("MOVE_onward" if onward else "MOVE_reversing")
                 lk.wait_telemetry(lambda t: t["state"] in (IDLE, FAULT), WALL * 2)
         board.command("quit")
-    lat = _latencies(trace)
+    moves = [(r[2], r[3]) for r in avrsim.trace_replies(trace, split=True) if r[0] == "MOVE"]
     trace.unlink(missing_ok=True)
-    out: dict[str, list[float]] = {}
-    for kind, ms in zip(kinds, lat.get("MOVE", [])):
+    out: dict[str, list[tuple[float, float]]] = {}
+    for kind, ms in zip(kinds, moves):
         out.setdefault(kind, []).append(ms)
     return out
+
+
+def _move_how(v: list[tuple[float, float]]) -> str:
+    """The set's size, median, and where the time went: the board's work and the wait in its send path."""
+    total = np.array([t for t, _ in v])
+    work = np.array([w for _, w in v])
+    wait = total - work
+    return (f"{len(v)} MOVEs, median {np.median(total):.2f} ms; the board's work on the request median "
+            f"{np.median(work):.2f}, worst {work.max():.2f} ms, the ACK's wait behind frames queued or on the "
+            f"wire median {np.median(wait):.2f}, worst {wait.max():.2f} ms ({100 * wait.sum() / total.sum():.0f} % "
+            f"of the time)")
 
 
 def _wait_motion(lk, started_before: int) -> dict:
@@ -352,19 +366,17 @@ def run_group(ctx: dict, sim_s: float = SIM_S) -> dict[str, Result]:
         res["link_ack_latency_segment_worst"] = Result(
             max(lat["SEGMENT"]), f"{len(lat['SEGMENT'])} SEGMENTs, as the median")
     for joints in (3, 5):
-        mv = _move_latency_run(joints, MOVE_IN_MOTION_PER_RUN if joints == 3 else 4)
-        how = {k: f"{len(v)} MOVEs, median {np.median(v):.2f} ms" for k, v in mv.items()}
+        mv = _move_latency_run(joints, MOVE_ROUNDS[joints])
         if mv.get("MOVE_rest"):
             res[f"link_move_rest_j{joints}_worst"] = Result(
-                max(mv["MOVE_rest"]), f"{how['MOVE_rest']}: shortest moves between poses 30-70 % of each "
-                f"joint's range, telemetry at {TELEMETRY_HZ} Hz (the ACK can wait behind a telemetry frame)",
-                detail=mv)
+                max(t for t, _ in mv["MOVE_rest"]), f"{_move_how(mv['MOVE_rest'])}: shortest moves between poses "
+                f"30-70 % of each joint's range, telemetry at {TELEMETRY_HZ} Hz", detail=mv)
         if joints == 3:
             for kind in ("onward", "reversing"):
                 v = mv.get(f"MOVE_{kind}")
                 if v:
                     res[f"link_move_{kind}_j3_worst"] = Result(
-                        max(v), f"{how['MOVE_' + kind]}: sent 20 to 300 ms into a shortest move, "
+                        max(t for t, _ in v), f"{_move_how(v)}: sent 20 to 300 ms into a shortest move, "
                         + ("to a target half the move again beyond its goal" if kind == "onward"
                            else "back to where the move started (the board stops, then goes)"), detail=mv)
     if all_lat:

@@ -118,6 +118,7 @@ static void serial_tx(void)
  * pile up to missed periods (19 late in ~180 ticks during one MOVE at 1 kHz). */
 static void board_yield(void)
 {
+    const uint8_t mark = _SFR_MEM8(BOARD_MARK_ADDR);   /* the caller's (core_rx), put back after */
     uint8_t wait = 0;   /* 1: until the next tick has run */
     do {
         const uint8_t periods = board_tick_take();
@@ -130,6 +131,7 @@ static void board_yield(void)
         board_cells_poll();
         serial_tx();
     } while (wait);
+    BOARD_MARK(mark);
 }
 
 static void idle(void)

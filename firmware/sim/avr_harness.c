@@ -572,6 +572,11 @@ static void mark_write(struct avr_t *a, avr_io_addr_t addr, uint8_t v, void *par
     }
     if (mark == BOARD_MARK_OUT && v == BOARD_MARK_IDLE) hist_add(&h_tick, c - t_tick);
     if (mark == BOARD_MARK_RX && v != BOARD_MARK_PERSIST) hist_add(&h_rx, c - t_rx);
+    /* core_rx returned (the board's loop marks idle after it; a yield inside
+     * it marks a tick or a send and restores the mark): the reply to the
+     * frame it handled is queued by then */
+    if (trace && mark == BOARD_MARK_RX && v == BOARD_MARK_IDLE)
+        fprintf(trace, "D %llu\n", (unsigned long long)c);
     if (mark == BOARD_MARK_TX) hist_add(&h_tx, c - t_tx);
     if (mark == BOARD_MARK_PERSIST && v != BOARD_MARK_PERSIST) {
         st.persist_writes++;
@@ -794,7 +799,9 @@ static void usage(void)
             "  --eeprom FILE   load EEPROM from FILE (if it exists) and save it back at exit\n"
             "  --stats FILE    write cycle and link statistics as JSON at exit\n"
             "  --trace FILE    log every UART byte: R|T cycle hex (R: the byte enters the\n"
-            "                  line; the firmware can read it one byte time later)\n"
+            "                  line; the firmware can read it one byte time later), D cycle\n"
+            "                  (core_rx returned: replies to what it handled are queued),\n"
+            "                  O cycle (the host opened the port)\n"
             "  --link PATH     also make PATH a symlink to the pty\n"
             "  --watch-stdin   exit when stdin closes (else keep serving)\n"
             "  --bootloader HEX  start from this bootloader (Intel hex) in the boot section;\n"

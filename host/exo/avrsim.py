@@ -19,6 +19,7 @@ when stdin closes, so it never outlives the Python process that started it.
 """
 from __future__ import annotations
 
+import bisect
 import fcntl
 import json
 import os
@@ -174,6 +175,8 @@ def start(speed: float = 1.0, faults: Iterable[str] = (), seed: int | None = Non
 
 
 F_CPU = 16e6    # the ATmega2560's clock, Hz: the harness's cycle counts are of it
+# one byte on the line as simavr paces it (11 bits) at the firmware's 115200 baud (U2X, UBRR 16)
+TRACE_BYTE_CYCLES = 17 * 8 * 11
 
 
 def _timed_frames(stream: list[tuple[int, int]]):
@@ -194,23 +197,42 @@ def _timed_frames(stream: list[tuple[int, int]]):
     return out
 
 
-def trace_replies(trace: str | os.PathLike) -> list[tuple[str, str, float]]:
+def _read_trace(trace: str | os.PathLike) -> tuple[list, list, list]:
+    """A harness trace's received and sent bytes [(cycle, byte)] and its core_rx returns [cycle]."""
+    rx, tx, done = [], [], []
+    for line in Path(trace).read_text().splitlines():
+        f = line.split()
+        if f[0] in ("R", "T"):
+            (rx if f[0] == "R" else tx).append((int(f[1]), int(f[2], 16)))
+        elif f[0] == "D":
+            done.append(int(f[1]))
+    return rx, tx, done
+
+
+def trace_replies(trace: str | os.PathLike, split: bool = False) -> list[tuple]:
     """From a harness trace (start(trace=...)): each reply the board sent to a request,
     as (request name, reply name, ms of board time from the request's last byte to the
-    reply's first). Telemetry and events are not replies."""
-    rx, tx = [], []
-    for line in Path(trace).read_text().splitlines():
-        d, cyc, byte = line.split()
-        (rx if d == "R" else tx).append((int(cyc), int(byte, 16)))
+    reply's first). Telemetry and events are not replies. With split, each also gets the
+    part of those ms the board spent on the request: up to the first return of core_rx
+    (a "D" line) one byte time or more after the request's last byte entered the line
+    (the firmware reads a byte one byte time after it enters); the rest the reply waited
+    in the board's send path (behind frames queued or on the wire)."""
+    rx, tx, done = _read_trace(trace)
     sent: dict[int, tuple[int, str]] = {}
     for _, end, fr in _timed_frames(rx):
         if fr.type < 0x80 and fr.seq not in sent:
             sent[fr.seq] = (end, fr.name)
-    out = []
+    out: list[tuple] = []
     for start, _, fr in _timed_frames(tx):
         if fr.name not in ("TELEMETRY", "EVENT") and len(fr.payload) >= 2:
             req = int.from_bytes(fr.payload[:2], "little")
             if req in sent:
                 end, name = sent.pop(req)
-                out.append((name, fr.name, (start - end) / F_CPU * 1e3))
+                ms = (start - end) / F_CPU * 1e3
+                if not split:
+                    out.append((name, fr.name, ms))
+                    continue
+                i = bisect.bisect_left(done, end + TRACE_BYTE_CYCLES)
+                work = (min(done[i], start) - end) / F_CPU * 1e3 if i < len(done) else ms
+                out.append((name, fr.name, ms, work))
     return out
