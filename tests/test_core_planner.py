@@ -243,11 +243,10 @@ def test_queue_dropped_during_validation_refuses_the_segment(m):
     assert p.append(5, coeffs) == (ST_OK, 0xFF)       # the same segment, no fault: queued
 
 
-def test_move_from_rest_runs_due_ticks_while_it_is_converted(m):
-    """A MOVE from rest converts its quintic with due ticks run between joints
-    (in one piece, ~8k cycles a joint, it made a board tick a third of a
-    200 Hz period late): those ticks hold the arm where it rests, and the move
-    then runs the minimum-jerk profile from there."""
+def test_move_from_rest_is_made_in_one_piece(m):
+    """A MOVE from rest is closed form and short: made without yielding, so no tick (and no
+    telemetry frame it would make due) comes between the request and its reply; the move then
+    runs the minimum-jerk profile."""
     p = Planner(m)
     q0 = p.state()[0]
     target, T = q0 + [0.02, 0.01, 0.015], 1.0
@@ -258,28 +257,48 @@ def test_move_from_rest_runs_due_ticks_while_it_is_converted(m):
     finally:
         p.lib.core_set_yield(p.ffi.NULL)
     del cb
-    assert len(during) >= N
-    for q, v in during:
-        np.testing.assert_allclose(q[0], q0, atol=Q_TOL)
-        assert not v.any()
+    assert during == []
     qs, vs = p.run_until_idle()
     assert len(qs) == pytest.approx(T / DT, abs=2)
     assert_piecewise(p, qs, vs, [(T, [hermite5_ref(q0[j], 0, 0, target[j], 0, 0, T) for j in range(N)])])
 
 
-def test_fault_while_a_move_is_converted_refuses_it(m):
-    """A fault in a tick run inside a MOVE's conversion (from rest) drops the
-    plan: the move is refused as BAD_STATE and the arm stays at rest."""
+@settings(max_examples=25, deadline=None)
+@given(a=st.lists(st.floats(0, 1), min_size=N, max_size=N), b=st.lists(st.floats(0, 1), min_size=N, max_size=N))
+def test_shortest_move_from_rest_stays_inside_and_under_speed(m, a, b):
+    """Property: the closed-form shortest move from rest (no whole-segment check), between any
+    two poses inside the limits (the limits themselves included), keeps the reference inside
+    them and under v_max (the tick's velocity too) within the whole-segment check's own slack
+    (docs/segment-check.md), and lasts 1.875 D / v_max of its slowest joint."""
+    p = Planner(m)
+    qa = p.qmin + (p.qmax - p.qmin) * np.array(a)
+    qb = p.qmin + (p.qmax - p.qmin) * np.array(b)
+    assert p.move(qa, 0) == ST_OK
+    p.run_until_idle()
+    assert p.move(qb, 0) == ST_OK
+    qs, vs = p.run_until_idle()
+    slack = 2e-6 + 2.0 ** -24 * (np.abs(qa) + 31 * np.abs(qb - qa))
+    assert np.all(qs >= p.qmin - slack) and np.all(qs <= p.qmax + slack)
+    assert np.all(np.abs(np.diff(qs, axis=0)) / DT <= p.vmax * (1 + 1e-5) + 2 * slack / DT)
+    assert np.all(np.abs(vs) <= p.vmax * (1 + 1e-5))
+    t0 = max(1.875 * np.max(np.abs(qb - qa) / p.vmax), 0.05)
+    assert len(qs) - 1 == pytest.approx(t0 / DT, abs=2)
+
+
+def test_fault_while_a_move_from_a_moving_state_is_checked_refuses_it(m):
+    """A fault in a tick run inside the checks of a MOVE from a moving state drops the plan:
+    the move is refused as BAD_STATE and the arm stays where the fault froze it."""
     p = Planner(m)
     q0 = p.state()[0]
+    assert p.move(q0 + 0.05, 0) == ST_OK
+    p.step(20)
     calls, cb = _fault_at_first_yield(p)
     try:
-        assert p.move(q0 + 0.01, 1.0) == ST_BAD_STATE
+        assert p.move(q0 + 0.08, 0) == ST_BAD_STATE
     finally:
         p.lib.core_set_yield(p.ffi.NULL)
     del cb
     assert calls and p.lib.planner_mode() == IDLE and p.lib.planner_depth() == 0
-    assert p.move(q0 + 0.01, 1.0) == ST_OK           # the same move, no fault: it runs
 
 
 LEAD = 20   # ticks: board_move.c's REPLAN_LEAD_US (40 ms) at TICK_US

@@ -13,15 +13,33 @@
 #define MIN_MOVE_TIME 0.05f    /* s: shortest move the board plans */
 #define REPLAN_LEAD_US 40000u  /* us: how far ahead a stop-then-go starts (stop_then_go) */
 
-/* Build in plan.scratch a quintic from (q0, v0, a0) to q1 at rest in duration
- * (v0, a0 NULL: from rest). */
-static void build_from(const real_t q0[], const real_t v0[], const real_t a0[], const real_t q1[],
-                       real_t duration)
+/* The quintic from (q0, v0, a0) to q1 at rest in t seconds: what
+ * quintic_from_boundary gives with v1 = a1 = 0 (the same floats: the terms
+ * left out are exact zeros), without their arithmetic. */
+static void to_rest(real_t q0, real_t v0, real_t a0, real_t q1, real_t t, real_t c[6])
+{
+    const real_t h = q1 - q0, V = v0 * t, A = a0 * t * t;
+    c[0] = q0;
+    c[1] = V;
+    c[2] = A / 2;
+    c[3] = 10 * h - 6 * V - 3 * A / 2;
+    c[4] = -15 * h + 8 * V + 3 * A / 2;
+    c[5] = 6 * h - 3 * V - A / 2;
+}
+
+/* Build in plan.scratch the rest-to-rest minimum-jerk move from q0 to q1 in
+ * duration: q0 + h (10 tau^3 - 15 tau^4 + 6 tau^5), h = q1 - q0. */
+static void build_rest_to_rest(const real_t q0[], const real_t q1[], real_t duration)
 {
     plan.scratch.duration = duration;
     for (uint8_t j = 0; j < CORE_JOINTS; j++) {
-        core_yield();   /* only where the caller allows it (a MOVE) */
-        quintic_from_boundary(q0[j], v0 ? v0[j] : 0, a0 ? a0[j] : 0, q1[j], 0, 0, duration, plan.scratch.c[j]);
+        real_t *c = plan.scratch.c[j];
+        const real_t h = q1[j] - q0[j];
+        c[0] = q0[j];
+        c[1] = c[2] = 0;
+        c[3] = 10 * h;
+        c[4] = -15 * h;
+        c[5] = 6 * h;
     }
 }
 
@@ -66,7 +84,7 @@ static uint8_t try_move(const real_t q0[], const real_t q1[], real_t t, const re
     for (uint8_t i = 0; i < CORE_JOINTS; i++) {
         const uint8_t j = (uint8_t)((*first + i) % CORE_JOINTS);
         core_yield();
-        quintic_from_boundary(q0[j], v0[j], a0[j], q1[j], 0, 0, t, plan.scratch.c[j]);
+        to_rest(q0[j], v0[j], a0[j], q1[j], t, plan.scratch.c[j]);
         trajectory_convert_joint(d, end, &plan.scratch, j, 1);
         core_yield();
         const uint8_t st = trajectory_check_joint(d, j);
@@ -118,7 +136,7 @@ static uint8_t stop_then_go(const real_t q[CORE_JOINTS])
         real_t t = rest_to_rest_time(end.q, q, &slowest);
         if (t < MIN_MOVE_TIME)
             t = MIN_MOVE_TIME;
-        build_from(end.q, 0, 0, q, t * (1 + 1e-6f));
+        build_rest_to_rest(end.q, q, t * (1 + 1e-6f));
         trajectory_convert(&d[1], &end, &plan.scratch, 1, 1);
     }
     const uint8_t changed = plan_work_end(&mark);
@@ -161,8 +179,9 @@ uint8_t planner_move_to(const real_t q[CORE_JOINTS], real_t duration, uint8_t *b
      * ticks run meanwhile (yield.h) and the old motion goes on. The new
      * segment then starts that many ticks in, where it still matches the
      * reference; if the motion changed course meanwhile (fault, stop, segment
-     * end) the move is refused. From rest, building and converting the move
-     * yield too, so that no tick waits for them. */
+     * end) the move is refused. From rest the move is closed form and quick,
+     * made in one piece: no tick, and no telemetry frame one makes due, comes
+     * between the request and its reply (a due tick waits for it instead). */
     const uint32_t steps0 = plan.steps;
     const joint_state_t *r = plan_ref();   /* its floats stay as they are until plan_ref() again */
     uint8_t st = ST_OK, converted = 0;
@@ -185,10 +204,15 @@ uint8_t planner_move_to(const real_t q[CORE_JOINTS], real_t duration, uint8_t *b
         if (need > t * (1 + 1e-6f)) {
             if (bad_joint) *bad_joint = slowest;
             st = ST_SPEED;
-        } else if (!trajectory_duration_ok(t, plan.tick_us))
+        } else if (!trajectory_duration_ok(t, plan.tick_us)) {
             st = ST_BAD_DURATION;
-        else
-            build_from(r->q, v0, a0, q, t);
+        } else {
+            yield_allow(-1);
+            build_rest_to_rest(r->q, q, t);
+            trajectory_convert(&d, &end, &plan.scratch, 1, 0);
+            yield_allow(1);
+            converted = 1;
+        }
     } else if (duration > 0) {
         uint8_t first = 0;
         st = try_move(r->q, q, duration, v0, a0, &d, &end, &first, bad_joint);
@@ -198,15 +222,17 @@ uint8_t planner_move_to(const real_t q[CORE_JOINTS], real_t duration, uint8_t *b
          * 1.875 D / v_max bounds nothing here (the arm may be on its way
          * already, or accelerating, where a longer move is worse), so try a
          * ladder around t0, shortest first; failing all, stop first and go from
-         * rest (below), or report the verdict at t0. */
+         * rest (below), or report the verdict at t0. The ladder starts above
+         * t0 / 1.875: no shorter move can work, a joint that travels D under
+         * v_max takes at least D / v_max. */
         uint8_t slowest = 0;
         real_t t0 = rest_to_rest_time(r->q, q, &slowest);
         if (t0 < MIN_MOVE_TIME)
             t0 = MIN_MOVE_TIME;
         uint8_t at_t0 = ST_SPEED, joint_t0 = 0, seen_t0 = 0, first = slowest;
         st = ST_SPEED;
-        real_t f = 0.5f;   /* 0.5 t0 ... 3.8 t0 in steps of 1.5; then stop_then_go */
-        for (uint8_t i = 0; i < 6 && st != ST_OK; i++, f *= 1.5f) {
+        real_t f = 0.75f;   /* 0.75 t0 ... 3.8 t0 in steps of 1.5; then stop_then_go */
+        for (uint8_t i = 0; i < 5 && st != ST_OK; i++, f *= 1.5f) {
             const real_t t = t0 * f;
             if (t < MIN_MOVE_TIME)
                 continue;
