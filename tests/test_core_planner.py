@@ -243,10 +243,27 @@ def test_queue_dropped_during_validation_refuses_the_segment(m):
     assert p.append(5, coeffs) == (ST_OK, 0xFF)       # the same segment, no fault: queued
 
 
-def test_move_from_rest_is_made_in_one_piece(m):
-    """A MOVE from rest is closed form and short: made without yielding, so no tick (and no
-    telemetry frame it would make due) comes between the request and its reply; the move then
-    runs the minimum-jerk profile."""
+def test_move_from_rest_is_made_in_one_piece_at_usual_tick_rates(m):
+    """A MOVE from rest is closed form and short: at a tick period of 4 ms or more (board_move.c's
+    REST_MOVE_ONE_PIECE_US) it is made without yielding, so no tick (and no telemetry frame it
+    would make due) comes between the request and its reply."""
+    p = Planner(m)
+    q0 = p.state()[0]
+    p.lib.planner_init(p.ffi.new("real_t[]", list(q0)), 4000)
+    yields = []
+    cb = _yielding(p, lambda: yields.append(1))
+    try:
+        assert p.move(q0 + [0.02, 0.01, 0.015], 1.0) == ST_OK
+    finally:
+        p.lib.core_set_yield(p.ffi.NULL)
+    del cb
+    assert yields == []
+
+
+def test_move_from_rest_runs_due_ticks_at_fast_tick_rates(m):
+    """At faster ticks the conversion lets due ticks run between joints (in one piece a tick at
+    1 kHz came late): those ticks hold the arm where it rests, and the move then runs the
+    minimum-jerk profile from there."""
     p = Planner(m)
     q0 = p.state()[0]
     target, T = q0 + [0.02, 0.01, 0.015], 1.0
@@ -257,7 +274,10 @@ def test_move_from_rest_is_made_in_one_piece(m):
     finally:
         p.lib.core_set_yield(p.ffi.NULL)
     del cb
-    assert during == []
+    assert len(during) >= N
+    for q, v in during:
+        np.testing.assert_allclose(q[0], q0, atol=Q_TOL)
+        assert not v.any()
     qs, vs = p.run_until_idle()
     assert len(qs) == pytest.approx(T / DT, abs=2)
     assert_piecewise(p, qs, vs, [(T, [hermite5_ref(q0[j], 0, 0, target[j], 0, 0, T) for j in range(N)])])

@@ -12,6 +12,7 @@
 
 #define MIN_MOVE_TIME 0.05f    /* s: shortest move the board plans */
 #define REPLAN_LEAD_US 40000u  /* us: how far ahead a stop-then-go starts (stop_then_go) */
+#define REST_MOVE_ONE_PIECE_US 4000u   /* us: tick periods from which a move from rest is made in one piece */
 
 /* The quintic from (q0, v0, a0) to q1 at rest in t seconds: what
  * quintic_from_boundary gives with v1 = a1 = 0 (the same floats: the terms
@@ -180,8 +181,9 @@ uint8_t planner_move_to(const real_t q[CORE_JOINTS], real_t duration, uint8_t *b
      * segment then starts that many ticks in, where it still matches the
      * reference; if the motion changed course meanwhile (fault, stop, segment
      * end) the move is refused. From rest the move is closed form and quick,
-     * made in one piece: no tick, and no telemetry frame one makes due, comes
-     * between the request and its reply (a due tick waits for it instead). */
+     * made in one piece at the usual tick rates: no tick, and no telemetry
+     * frame one makes due, comes between the request and its reply (a due
+     * tick waits for it instead). */
     const uint32_t steps0 = plan.steps;
     const joint_state_t *r = plan_ref();   /* its floats stay as they are until plan_ref() again */
     uint8_t st = ST_OK, converted = 0;
@@ -207,10 +209,15 @@ uint8_t planner_move_to(const real_t q[CORE_JOINTS], real_t duration, uint8_t *b
         } else if (!trajectory_duration_ok(t, plan.tick_us)) {
             st = ST_BAD_DURATION;
         } else {
-            yield_allow(-1);
+            /* in one piece where the tick period leaves room for it; at fast
+             * ticks due ones run between joints instead (else one is late) */
+            const uint8_t one_piece = plan.tick_us >= REST_MOVE_ONE_PIECE_US;
+            if (one_piece)
+                yield_allow(-1);
             build_rest_to_rest(r->q, q, t);
-            trajectory_convert(&d, &end, &plan.scratch, 1, 0);
-            yield_allow(1);
+            trajectory_convert(&d, &end, &plan.scratch, 1, !one_piece);
+            if (one_piece)
+                yield_allow(1);
             converted = 1;
         }
     } else if (duration > 0) {
