@@ -148,9 +148,10 @@ def run_group(ctx: dict) -> dict[str, Result]:
 
 
 def _yield_stretch(cycles: Path, core: list[str], out: Path, joints: int) -> Result:
-    """A board move from rest, then the benchmark's host segments and a REPLACE mid-motion, with the
-    marks around the stretches between the core's yields (where the board runs a due tick): under one
-    1 kHz period, no tick waits a period for a MOVE, a SEGMENT or a REPLACE."""
+    """A board move from rest, then the benchmark's host segments and a REPLACE mid-motion, at a
+    500 Hz tick (slower ticks build a move from rest in one piece), with the marks around the stretches between the core's yields
+    (where the board runs a due tick): under one 1 kHz period, no tick waits a period for a MOVE, a
+    SEGMENT or a REPLACE."""
     try:
         r = _tick_variant(cycles, core, out / f"tick{joints}_yields.elf", joints, ["-DBENCH_YIELDS"],
                           f"the {joints}-joint yield benchmark")
@@ -158,7 +159,7 @@ def _yield_stretch(cycles: Path, core: list[str], out: Path, joints: int) -> Res
         return Result(None, _why(e))
     if r["refused"]:
         return Result(None, "not measured: the board refused the benchmark move or a segment", detail=r)
-    return Result(r["tick"]["worst"], f"tick_bench.c with BENCH_YIELDS: {r['ticks']} stretches over a move "
+    return Result(r["tick"]["worst"], f"tick_bench.c with BENCH_YIELDS, tick at 500 Hz: {r['ticks']} stretches over a move "
                   f"from rest (build, conversion), the benchmark's segments (validation, continuity check, "
                   f"conversion) and a REPLACE in the last of them (the state at the instant, continuity, check), "
                   f"median {r['tick']['median']:,}; "

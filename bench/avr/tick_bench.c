@@ -127,6 +127,12 @@ int main(void)
 {
     uint32_t now = 0;
     core_init(now, 1);
+#ifdef BENCH_YIELDS
+    /* at 500 Hz (the fastest 5 joints take): from 250 Hz down a move from
+     * rest is made in one piece (board_move.c), as a tick period allows */
+    settings.tick_hz = 500;
+    core_config_changed();
+#endif
 #ifdef BENCH_TELEMETRY
     settings.telemetry_hz = BENCH_TELEMETRY ? settings.tick_hz : 0;
     core_config_changed();
