@@ -291,8 +291,8 @@ def test_shortest_move_from_rest_stays_inside_and_under_speed(m, a, b):
     them and under v_max (the tick's velocity too) within the whole-segment check's own slack
     (docs/segment-check.md), and lasts 1.875 D / v_max of its slowest joint."""
     p = Planner(m)
-    qa = p.qmin + (p.qmax - p.qmin) * np.array(a)
-    qb = p.qmin + (p.qmax - p.qmin) * np.array(b)
+    qa = np.clip(p.qmin + (p.qmax - p.qmin) * np.array(a), p.qmin, p.qmax)   # the limits exactly at 0 and 1
+    qb = np.clip(p.qmin + (p.qmax - p.qmin) * np.array(b), p.qmin, p.qmax)
     assert p.move(qa, 0) == ST_OK
     p.run_until_idle()
     assert p.move(qb, 0) == ST_OK
