@@ -51,8 +51,14 @@ static void __attribute__((noinline)) derive(void)
         const joint_config_t *c = &joint_cfg[j];
         joint_fx_t *f = &joint_fx[j];
         f->enc_off = fx_from_real(c->enc_offset);
+        /* the limits rounded inwards: a reference clamped to them (a hold at a
+         * measured position past a limit) stays inside by the float's test too */
         f->q_min = fx_from_real(c->q_min);
+        if (fx_to_real(f->q_min) < c->q_min)
+            f->q_min++;
         f->q_max = fx_from_real(c->q_max);
+        if (fx_to_real(f->q_max) > c->q_max)
+            f->q_max--;
         f->v_max = fx_from_real(c->v_max);
         f->path_tol = fx_from_real(c->path_tol);
         f->goal_tol = fx_from_real(c->goal_tol);
