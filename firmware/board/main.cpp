@@ -171,6 +171,10 @@ void loop()
         run_tick(periods);
     board_adc_poll();
     board_cells_poll();
+    /* the tick's telemetry frame starts on the line before a request that
+     * came meanwhile is handled: its bytes go out while the board works,
+     * and the reply waits for the rest of it only */
+    serial_tx();
     serial_rx();
     serial_tx();
     idle();

@@ -22,6 +22,7 @@
 
 static avg_filter_t enc_filter[CORE_JOINTS];
 static uint16_t telemetry_acc;    /* telemetry_hz accumulated per tick; a frame each tick_hz */
+static uint8_t in_request;        /* core_rx runs: ticks in its yields make no telemetry frame */
 
 uint32_t core_tick_period_us(void)
 {
@@ -46,6 +47,7 @@ void core_init(uint32_t now_us, uint8_t reset_cause)
     real_t zero[CORE_JOINTS] = {0};
     planner_init(zero, core_tick_period_us());
     telemetry_acc = 0;
+    in_request = 0;
     comms_init();
     commands_init();
     txbuf_init();
@@ -143,9 +145,17 @@ void core_tick(uint32_t now_us, const core_inputs_t *in, core_outputs_t *out)
     }
     drive(out);
 
+    /* A frame falls due every tick_hz / telemetry_hz ticks. One due while the
+     * board works on a request (a tick run in its yields) is owed instead:
+     * the reply does not wait behind it, and every frame sent after a reply
+     * shows a tick that ran after it. Owed frames go out one a tick
+     * afterwards; beyond two owed, one is skipped (where telemetry_hz is
+     * close to tick_hz no tick is free to catch up). */
     if (settings.telemetry_hz) {
         telemetry_acc += settings.telemetry_hz;
-        if (telemetry_acc >= settings.tick_hz) {
+        if (telemetry_acc > 2 * settings.tick_hz)
+            telemetry_acc -= settings.tick_hz;
+        if (telemetry_acc >= settings.tick_hz && !in_request) {
             telemetry_acc -= settings.tick_hz;
             report_telemetry();
         }
@@ -154,6 +164,7 @@ void core_tick(uint32_t now_us, const core_inputs_t *in, core_outputs_t *out)
 
 void core_rx(const uint8_t *data, size_t len, uint32_t now_us)
 {
+    in_request = 1;
     for (size_t i = 0; i < len; i++) {
         const frame_decoder_t *f = comms_rx_byte(data[i]);
         if (f)
@@ -167,6 +178,7 @@ void core_rx(const uint8_t *data, size_t len, uint32_t now_us)
     core_config_derive();
     planner_prepare();
     yield_allow(-1);
+    in_request = 0;
 }
 
 void core_rx_discard(void)
