@@ -76,6 +76,19 @@ def _measure(cycles: Path, elf: Path) -> dict:
     return json.loads(run([str(cycles), str(elf)], f"simavr on {elf.name}", timeout=300).strip().splitlines()[-1])
 
 
+# tick_bench.c's refused(): GPIOR2 ("count" in the harness's JSON) = what << 5 | status
+REFUSED_WHAT = {1: "MOVE", 2: "SEGMENT", 3: "START", 4: "REPLACE", 5: "STOP (no stop was built)",
+                6: "wait for the board (it ran out: the board still moved)"}
+
+
+def _refusal(r: dict) -> str:
+    """What tick_bench.c's first refusal was, from the harness's JSON (r["refused"] set)."""
+    from exo.protocol import status_name
+    what, st = r["count"] >> 5, r["count"] & 0x1F
+    name = REFUSED_WHAT.get(what, f"request {what}")
+    return f"the benchmark's {name}" + (f" was refused: {status_name(st)}" if st else "")
+
+
 def _tick_variant(cycles: Path, core: list[str], elf: Path, joints: int, defines: list[str], what: str) -> dict:
     """tick_bench.c with the core for `joints` joints and extra -D defines, built and run in simavr."""
     run(["avr-gcc", *AVR_FLAGS, f"-DCORE_JOINTS={joints}", *defines, f"-I{ROOT / 'firmware/core'}",
@@ -137,7 +150,7 @@ def run_group(ctx: dict) -> dict[str, Result]:
                     f"{c / (F_CPU / TICK_HZ_TARGET):.0%} of a 1 kHz tick, {c / (F_CPU / hz):.0%} of the "
                     f"default {hz} Hz tick")
             if r["refused"]:
-                note += "; WARNING: the board refused a benchmark segment, so the move was shorter"
+                note += f"; WARNING: {_refusal(r)}, so the move was not the benchmark's"
             res[f"avr_tick_j{joints}_{key}"] = Result(c, note, baseline=f"{base}; paper: 20 Hz loop", detail=r)
         res[f"avr_tick_dry_j{joints}"] = _dry_tick(cycles, core, out, joints, hz)
         res[f"avr_stop_j{joints}"] = _stop_cost(cycles, core, out, joints, hz)
@@ -148,18 +161,20 @@ def run_group(ctx: dict) -> dict[str, Result]:
 
 
 def _yield_stretch(cycles: Path, core: list[str], out: Path, joints: int) -> Result:
-    """A board move from rest, then the benchmark's host segments and a REPLACE mid-motion, at a
-    500 Hz tick (slower ticks build a move from rest in one piece), with the marks around the stretches between the core's yields
-    (where the board runs a due tick): under one 1 kHz period, no tick waits a period for a MOVE, a
-    SEGMENT or a REPLACE."""
+    """A board move from rest, then the benchmark's host segments and a REPLACE mid-motion, at the
+    fastest tick a PARAM_SET may choose (CORE_TICK_HZ_MAX: 1 kHz for 3 joints, 500 Hz for 5; from
+    250 Hz down a move from rest is built in one piece), with the marks around the stretches between
+    the core's yields (where the board runs a due tick): under one 1 kHz period, no tick waits a
+    period for a MOVE, a SEGMENT or a REPLACE."""
+    hz = _tick_hz(joints, "CORE_TICK_HZ_MAX")
     try:
         r = _tick_variant(cycles, core, out / f"tick{joints}_yields.elf", joints, ["-DBENCH_YIELDS"],
                           f"the {joints}-joint yield benchmark")
     except RuntimeError as e:
         return Result(None, _why(e))
     if r["refused"]:
-        return Result(None, "not measured: the board refused the benchmark move or a segment", detail=r)
-    return Result(r["tick"]["worst"], f"tick_bench.c with BENCH_YIELDS, tick at 500 Hz: {r['ticks']} stretches over a move "
+        return Result(None, f"not measured: {_refusal(r)}", detail=r)
+    return Result(r["tick"]["worst"], f"tick_bench.c with BENCH_YIELDS, tick at {hz} Hz: {r['ticks']} stretches over a move "
                   f"from rest (build, conversion), the benchmark's segments (validation, continuity check, "
                   f"conversion) and a REPLACE in the last of them (the state at the instant, continuity, check), "
                   f"median {r['tick']['median']:,}; "
@@ -175,7 +190,8 @@ def _frame_cost(cycles: Path, core: list[str], out: Path, joints: int) -> Result
             r = _tick_variant(cycles, core, out / f"tick{joints}_telemetry{every}.elf", joints,
                               [f"-DBENCH_TELEMETRY={every}"], f"the {joints}-joint telemetry benchmark")
             if r["faulted"] or r["refused"]:
-                return Result(None, "not measured: the telemetry benchmark move faulted or was refused", detail=r)
+                return Result(None, "not measured: the telemetry benchmark move faulted" if r["faulted"] else
+                              f"not measured: {_refusal(r)}", detail=r)
             mean[every] = r["tick"]["mean"]
     except RuntimeError as e:
         return Result(None, _why(e))
@@ -208,8 +224,9 @@ def _dry_tick(cycles: Path, core: list[str], out: Path, joints: int, hz: int) ->
                               [f"-DBENCH_SEGMENTS={n}", "-DBENCH_THIRD_END"],
                               f"the {joints}-joint dry-stream benchmark ({n} segments)")
             if r["faulted"] or r["refused"] or r["ticks"] != 1:
-                return Result(None, f"not measured: the {n}-segment run faulted, was refused or framed "
-                                    f"{r['ticks']} ticks instead of one", detail=r)
+                why = ("faulted" if r["faulted"] else _refusal(r) if r["refused"] else
+                       f"framed {r['ticks']} ticks instead of one")
+                return Result(None, f"not measured: in the {n}-segment run {why}", detail=r)
             ticks[n] = r["tick"]["worst"]
     except RuntimeError as e:
         return Result(None, _why(e))
@@ -229,8 +246,8 @@ def _stop_cost(cycles: Path, core: list[str], out: Path, joints: int, hz: int) -
     except RuntimeError as e:
         return Result(None, _why(e))
     if r["refused"] or r["faulted"]:
-        return Result(None, "not measured: the benchmark move was refused, no stop was built, or the arm "
-                            "faulted", detail=r)
+        return Result(None, "not measured: the arm faulted" if r["faulted"] else f"not measured: {_refusal(r)}",
+                      detail=r)
     c = r["tick"]["worst"]
     fast = _tick_hz(joints, "CORE_TICK_HZ_MAX")
     return Result(c, f"tick_bench.c with BENCH_STOP: {c / F_CPU * 1e3:.1f} ms at 16 MHz, {c / (F_CPU / hz):.0%} of "

@@ -2,8 +2,9 @@
  * (encoders read the reference), a multi-segment move. Each tick is framed
  * by writes to GPIOR0 (1 = start, 2 = end) that the simavr harness
  * (cycles.c) timestamps in CPU cycles; 0xFF ends the run. GPIOR1 flags a
- * refused segment (0xEE) or an arm that faulted (0xEF: the figures would be
- * those of a held arm, not of the move). */
+ * refused request or a wait for the board that ran out (0xEE: GPIOR2 then
+ * says which, see refused()) or an arm that faulted (0xEF: the figures would
+ * be those of a held arm, not of the move). */
 #include <avr/io.h>
 #include "core.h"
 #include "core_state.h"
@@ -22,6 +23,29 @@ uint16_t persist_read(uint8_t *blob, uint16_t max) { (void)blob; (void)max; retu
 #ifndef BENCH_SEGMENTS
 #define BENCH_SEGMENTS 4
 #endif
+/* s: the longest the benchmark waits for the board (a move to reach a point
+ * or to end), the same time at any tick rate */
+#define WAIT_S 10
+
+/* The first request the board refused, for the harness: GPIOR1 = 0xEE and
+ * GPIOR2 = what << 5 | the status (status.h); what = REFUSED_WAIT is a wait
+ * that ran out (the run after it would not be the benchmark's). */
+enum { REFUSED_MOVE = 1, REFUSED_SEGMENT, REFUSED_START, REFUSED_REPLACE, REFUSED_STOP, REFUSED_WAIT };
+static uint8_t refusal;
+
+static void refused(uint8_t what, uint8_t st)
+{
+    if (refusal)
+        return;
+    refusal = (uint8_t)(what << 5 | st);
+    GPIOR1 = 0xEE;
+    GPIOR2 = refusal;
+}
+
+static uint16_t wait_ticks(void)
+{
+    return (uint16_t)(WAIT_S * settings.tick_hz);
+}
 /* -DBENCH_TELEMETRY=0 / 1: no telemetry, or a frame every tick (default: the
  * board's default rate); the difference of the two is a frame's cost.
  * -DBENCH_YIELDS: the marks frame the stretches between the core's yields
@@ -49,9 +73,10 @@ static void marked_move(const real_t *from, real_t by)
         goal[j] = from[j] + by;
     core_set_yield(stretch_ends);
     GPIOR0 = 1;
-    if (planner_move_to(goal, 0, &bad) != 0)
-        GPIOR1 = 0xEE;
+    const uint8_t st = planner_move_to(goal, 0, &bad);
     GPIOR0 = 2;
+    if (st != 0)
+        refused(REFUSED_MOVE, st);
     core_set_yield(0);
 }
 
@@ -92,6 +117,27 @@ static void tick(uint32_t *now, uint8_t mark)
     core_state.last_rx_us = *now;   /* the host is alive */
 }
 
+#if defined(BENCH_YIELDS) || defined(BENCH_STOP)
+/* Ticks until joint 0's reference reaches q (a board move part of the way). */
+static void wait_halfway(uint32_t *now, real_t q)
+{
+    for (uint16_t i = 0; i < wait_ticks() && core_q_ref(0) < q; i++)
+        tick(now, 0);
+    if (core_q_ref(0) < q)
+        refused(REFUSED_WAIT, 0);
+}
+
+/* Ticks until the plan is idle: a benchmark that went on while the board
+ * still moved would append its segments to a moving plan they do not join. */
+static void wait_idle(uint32_t *now)
+{
+    for (uint16_t i = 0; i < wait_ticks() && planner_mode() != PLAN_IDLE; i++)
+        tick(now, 0);
+    if (planner_mode() != PLAN_IDLE)
+        refused(REFUSED_WAIT, 0);
+}
+#endif
+
 #ifdef BENCH_YIELDS
 /* A REPLACE mid-motion: ticks until the plan is ahead_ticks into its last
  * segment (last, from plan time start_us, ending at rest), then the plan from
@@ -116,9 +162,10 @@ static void marked_replace(uint32_t *now, const segment_t *last, uint32_t start_
     uint8_t bad;
     core_set_yield(stretch_ends);
     GPIOR0 = 1;
-    if (planner_replace((int32_t)(2 * period), &replacement, &bad) != 0)
-        GPIOR1 = 0xEE;
+    const uint8_t st = planner_replace((int32_t)(2 * period), &replacement, &bad);
     GPIOR0 = 2;
+    if (st != 0)
+        refused(REFUSED_REPLACE, st);
     core_set_yield(0);
 }
 #endif
@@ -128,9 +175,10 @@ int main(void)
     uint32_t now = 0;
     core_init(now, 1);
 #ifdef BENCH_YIELDS
-    /* at 500 Hz (the fastest 5 joints take): from 250 Hz down a move from
-     * rest is made in one piece (board_move.c), as a tick period allows */
-    settings.tick_hz = 500;
+    /* at the fastest tick a PARAM_SET may choose (core_config.h): from
+     * 250 Hz down a move from rest is made in one piece (board_move.c), as a
+     * tick period allows */
+    settings.tick_hz = CORE_TICK_HZ_MAX;
     core_config_changed();
 #endif
 #ifdef BENCH_TELEMETRY
@@ -153,27 +201,24 @@ int main(void)
     uint8_t bad_move;
     for (uint8_t j = 0; j < CORE_JOINTS; j++)
         goal[j] = mid[j] + 0.01f;
-    if (planner_move_to(goal, 0, &bad_move) != 0)
-        GPIOR1 = 0xEE;
-    for (int i = 0; i < 1200 && core_q_ref(0) < mid[0] + 0.005f; i++)
-        tick(&now, 0);
+    const uint8_t st_move = planner_move_to(goal, 0, &bad_move);
+    if (st_move != 0)
+        refused(REFUSED_MOVE, st_move);
+    wait_halfway(&now, mid[0] + 0.005f);
     GPIOR0 = 1;
     planner_stop();
     GPIOR0 = 2;
     if (planner_mode() != PLAN_STOPPING)
-        GPIOR1 = 0xEE;          /* no stop was built (the reference froze): not the figure */
-    for (int i = 0; i < 1200 && planner_mode() != PLAN_IDLE; i++)
-        tick(&now, 0);
+        refused(REFUSED_STOP, 0);   /* no stop was built (the reference froze): not the figure */
+    wait_idle(&now);
 #endif
 #ifdef BENCH_YIELDS
     /* first board moves: one from rest, and halfway through it one back,
      * which the board makes a stop and a move from rest */
     marked_move(mid, 0.01f);
-    for (int i = 0; i < 1200 && core_q_ref(0) < mid[0] + 0.005f; i++)
-        tick(&now, 0);
+    wait_halfway(&now, mid[0] + 0.005f);
     marked_move(mid, -0.01f);
-    for (int i = 0; i < 1200 && planner_mode() != PLAN_IDLE; i++)
-        tick(&now, 0);
+    wait_idle(&now);
 #endif
     /* four host segments through via points with nonzero velocity, then rest;
      * with -DBENCH_SEGMENTS=3 the stream runs dry while moving, and the tick
@@ -194,21 +239,26 @@ int main(void)
         core_set_yield(stretch_ends);
         GPIOR0 = 1;
 #endif
-        if (planner_append(&seg, &bad) != 0)
-            GPIOR1 = 0xEE;          /* the harness reports a refused segment */
+        const uint8_t st = planner_append(&seg, &bad);
 #ifdef BENCH_YIELDS
         GPIOR0 = 2;
         core_set_yield(0);
 #endif
+        if (st != 0)
+            refused(REFUSED_SEGMENT, st);
     }
-    planner_start();
+    const uint8_t st_start = planner_start();
+    if (st_start != 0)
+        refused(REFUSED_START, st_start);
 #ifdef BENCH_YIELDS
     /* a fifth of the way into the last segment */
     marked_replace(&now, &seg, (uint32_t)((BENCH_SEGMENTS - 1) * seg.duration * 1e6f),
                    (uint16_t)(seg.duration * 0.2e6f / core_tick_period_us()));
 #endif
-    for (int i = 0; i < 1200 && planner_mode() != PLAN_IDLE; i++)
+    for (uint16_t i = 0; i < wait_ticks() && planner_mode() != PLAN_IDLE; i++)
         tick(&now, TICK_MARK);
+    if (planner_mode() != PLAN_IDLE)
+        refused(REFUSED_WAIT, 0);
     if (core_state.state == ARM_FAULT || core_state.faults) GPIOR1 = 0xEF;
     GPIOR0 = 0xFF;
     for (;;) {}
