@@ -283,6 +283,94 @@ def test_move_from_rest_runs_due_ticks_at_fast_tick_rates(m):
     assert_piecewise(p, qs, vs, [(T, [hermite5_ref(q0[j], 0, 0, target[j], 0, 0, T) for j in range(N)])])
 
 
+FAST_TICK_US = 1000   # CORE_TICK_HZ_MAX for 3 joints
+
+
+def test_at_1khz_with_a_tick_in_every_yield_moves_segments_and_replace_are_accepted(m):
+    """At a 1 kHz tick a due tick runs at each of the core's yields (more than the board runs): a
+    shortest move from rest, host segments appended while the plan runs and a REPLACE 20 ms ahead
+    in the last of them are all accepted, and every tick's reference, those inside the checks too,
+    is the piecewise polynomial they make (the benchmark's requests, tick_bench.c)."""
+    p = Planner(m)
+    q0 = p.state()[0]
+    p.lib.planner_init(p.ffi.new("real_t[]", list(q0)), FAST_TICK_US)
+    dt = FAST_TICK_US * 1e-6
+    qb, vb = p.ffi.new("int32_t[]", N), p.ffi.new("int32_t[]", N)
+    trace = []
+
+    def tick():
+        p.lib.planner_step(FAST_TICK_US, qb, vb)
+        trace.append((np.array(list(qb)) / FX, np.array(list(vb)) / FX, p.lib.planner_mode()))
+    cb = _yielding(p, tick)
+    try:
+        target = q0 + 0.01
+        assert p.move(target, 0) == ST_OK
+        T_move = 1.875 * 0.01 / p.vmax.min()
+        while p.lib.planner_mode() != IDLE and len(trace) < 10 / dt:
+            tick()
+        # the move from rest, to the tick: the ticks in its own yields held the arm at rest
+        qs = np.array([q for q, _, _ in trace])
+        moving = [mode != IDLE for _, _, mode in trace]
+        start = moving.index(True)
+        assert start >= N
+        np.testing.assert_allclose(qs[:start], np.tile(q0, (start, 1)), atol=Q_TOL)
+        t = (np.arange(len(qs) - start) + 1) * dt
+        for j in range(N):
+            ref = quintic_ref(hermite5_ref(q0[j], 0, 0, target[j], 0, 0, T_move), T_move, np.minimum(t / T_move, 1))[0]
+            np.testing.assert_allclose(qs[start:, j], ref, atol=Q_TOL + p.vmax[j] * T_move * 1e-6 * 3)
+        # the benchmark's host segments: via points at half speed, then rest
+        pieces, q, v = [], target.copy(), np.zeros(N)
+        for k in range(4):
+            span, v1 = p.vmax * 0.2, (p.vmax * 0.5 if k < 3 else np.zeros(N))
+            pieces.append((0.5, [hermite5_ref(q[j], v[j], 0, q[j] + span[j], v1[j], 0, 0.5) for j in range(N)]))
+            q, v = q + span, v1
+        begin = len(trace)
+        for k, (T, coeffs) in enumerate(pieces):
+            n = len(trace)
+            assert p.append(T, coeffs) == (ST_OK, 0xFF), k
+            assert len(trace) - n >= 2 * N                # ticks ran inside its checks
+            if k == 1:
+                assert p.lib.planner_start() == ST_OK    # the last two go in while it runs
+                begin = len(trace)
+        # a REPLACE 20 ms ahead, a fifth of the way into the last segment, to rest 0.5 s on
+        while len(trace) - begin < 1.6 / dt:
+            tick()
+        ahead_us = 20000
+        at = (len(trace) - begin) * dt + ahead_us * 1e-6 - 1.5
+        T_rep = 0.5
+        rep = []
+        for j in range(N):
+            qa, va, aa = quintic_ref(pieces[3][1][j], 0.5, at / 0.5)
+            rep.append(hermite5_ref(qa, va, aa, qa + 0.3 * va * T_rep, 0, 0, T_rep))
+        bad, n = p.ffi.new("uint8_t *", 0xFF), len(trace)
+        assert p.lib.planner_replace(ahead_us, p.segment(T_rep, rep), bad) == ST_OK, bad[0]
+        assert len(trace) - n >= 2 * N
+        while p.lib.planner_mode() != IDLE and len(trace) - begin < 10 / dt:
+            tick()
+    finally:
+        p.lib.core_set_yield(p.ffi.NULL)
+    del cb
+    assert p.lib.planner_mode() == IDLE
+    qs = np.array([q for q, _, _ in trace[begin:]])
+    vs = np.array([v for _, v, _ in trace[begin:]])
+    assert np.all(qs >= p.qmin - Q_TOL) and np.all(qs <= p.qmax + Q_TOL)
+    assert np.all(np.abs(np.diff(qs, axis=0)) / dt <= p.vmax * (1 + 1e-4) + 2 * Q_TOL / dt)
+    # the executed plan: three segments, the fourth up to the instant, then the replacement
+    t = (np.arange(len(qs)) + 1) * dt
+    edges = [0, 0.5, 1.0, 1.5, 1.5 + at, 1.5 + at + T_rep]
+    polys = [(0.5, c, 0.0) for _, c in pieces[:3]] + [(0.5, pieces[3][1], 0.0), (T_rep, rep, 1.5 + at)]
+    for j in range(N):
+        ref, vref = np.empty(len(t)), np.empty(len(t))
+        for i, (T, coeffs, t0) in enumerate(polys):
+            sel = (t > edges[i] + 1e-9) & (t <= edges[i + 1] + 1e-9)
+            base = edges[i] if i < 4 else t0
+            ref[sel], vref[sel], _ = quintic_ref(coeffs[j], T, (t[sel] - base) / T)
+        sel = t > edges[-1] + 1e-9
+        ref[sel], vref[sel] = quintic_ref(rep[j], T_rep, 1.0)[0], 0
+        np.testing.assert_allclose(qs[:, j], ref, atol=2e-6)
+        np.testing.assert_allclose(vs[:, j], vref, atol=V_TOL * p.vmax[j] + 1e-5)
+
+
 @settings(max_examples=25, deadline=None)
 @given(a=st.lists(st.floats(0, 1), min_size=N, max_size=N), b=st.lists(st.floats(0, 1), min_size=N, max_size=N))
 def test_shortest_move_from_rest_stays_inside_and_under_speed(m, a, b):

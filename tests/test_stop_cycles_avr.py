@@ -1,8 +1,10 @@
 """The board's smooth stops in CPU cycles on the real core built for the
 ATmega2560, counted by simavr (bench/avr/tick_bench.c through
 bench/avr_tick.py, the figures `make bench` reports): a stop mid-move (a
-STOP, or a fault's stop inside the tick) and what the stop adds to the tick
-where a host stream runs dry. Simulated cycles, not wall time."""
+STOP, or a fault's stop inside the tick), what the stop adds to the tick
+where a host stream runs dry, and the longest stretch between the core's
+yields while a MOVE, the SEGMENTs and a REPLACE are checked at the fastest
+tick rate. Simulated cycles, not wall time."""
 import sys
 from pathlib import Path
 
@@ -14,6 +16,7 @@ import avr_tick  # noqa: E402
 
 pytestmark = pytest.mark.avr
 TARGET = {3: 8000, 5: 12000}   # issue 18: a smooth stop built, any path
+ONE_FAST_PERIOD = 16000        # cycles: one period of a 1 kHz tick at 16 MHz
 
 
 @pytest.fixture(scope="module")
@@ -38,3 +41,15 @@ def test_the_stop_where_a_stream_runs_dry_adds_little_to_its_tick(bench, joints)
     r = avr_tick._dry_tick(cycles, core, out, joints, avr_tick._tick_hz(joints))
     assert r.value is not None, r.method
     assert r.value <= TARGET[joints], r.method
+
+
+@pytest.mark.parametrize("joints", [3, 5])
+def test_checks_yield_within_a_fast_tick_period_at_the_fastest_tick(bench, joints):
+    """At CORE_TICK_HZ_MAX (1 kHz for 3 joints) the benchmark's MOVEs, SEGMENTs and REPLACE are all
+    accepted (a refusal, or a wait for the board that ran out, leaves no figure) and no stretch
+    between yields is as long as a 1 kHz period."""
+    cycles, core, out = bench
+    r = avr_tick._yield_stretch(cycles, core, out, joints)
+    assert r.value is not None, r.method
+    assert f"tick at {avr_tick._tick_hz(joints, 'CORE_TICK_HZ_MAX')} Hz" in r.method
+    assert r.value < ONE_FAST_PERIOD, r.method
