@@ -371,6 +371,50 @@ def test_at_1khz_with_a_tick_in_every_yield_moves_segments_and_replace_are_accep
         np.testing.assert_allclose(vs[:, j], vref, atol=V_TOL * p.vmax[j] + 1e-5)
 
 
+def test_move_during_a_replacements_wait_with_ticks_in_its_yields_starts_at_its_beginning(m):
+    """A REPLACE from rest waits for its instant on a dwell (running, at rest). A MOVE then, at a
+    1 kHz tick with due ticks in its yields, is a move from rest: those ticks held the reference
+    where the move starts, so the move runs from its beginning (not as many ticks in, a step in
+    velocity that the continuity test refused for a short move) and is accepted."""
+    p = Planner(m)
+    q0 = p.state()[0]
+    p.lib.planner_init(p.ffi.new("real_t[]", list(q0)), FAST_TICK_US)
+    dt = FAST_TICK_US * 1e-6
+    wait = [hermite5_ref(q0[j], 0, 0, q0[j] + 0.001, 0, 0, 1.0) for j in range(N)]
+    bad = p.ffi.new("uint8_t *", 0xFF)
+    assert p.lib.planner_replace(1000000, p.segment(1.0, wait), bad) == ST_OK
+    qb, vb = p.ffi.new("int32_t[]", N), p.ffi.new("int32_t[]", N)
+    for _ in range(10):
+        p.lib.planner_step(FAST_TICK_US, qb, vb)
+    assert p.lib.planner_mode() == RUNNING
+    during = []
+
+    def tick():
+        p.lib.planner_step(FAST_TICK_US, qb, vb)
+        during.append(np.array(list(qb)) / FX)
+    cb = _yielding(p, tick)
+    try:
+        target, T = q0 + 1e-4, 0.01
+        assert p.move(target, T) == ST_OK
+    finally:
+        p.lib.core_set_yield(p.ffi.NULL)
+    del cb
+    assert len(during) >= 2
+    np.testing.assert_allclose(np.array(during), np.tile(q0, (len(during), 1)), atol=Q_TOL)
+    qs, vs = [], []
+    for _ in range(int(T / dt) + 5):
+        p.lib.planner_step(FAST_TICK_US, qb, vb)
+        qs.append(np.array(list(qb)) / FX)
+        vs.append(np.array(list(vb)) / FX)
+    tau = np.minimum((np.arange(len(qs)) + 1) * dt / T, 1)
+    for j in range(N):
+        ref, vref, _ = quintic_ref(hermite5_ref(q0[j], 0, 0, target[j], 0, 0, T), T, tau)
+        np.testing.assert_allclose(np.array(qs)[:, j], ref, atol=Q_TOL)
+        # a move this short outruns the velocity's 16 bits of tau (trajectory.c) a little
+        np.testing.assert_allclose(np.array(vs)[:, j], vref, atol=1e-3 * np.abs(vref).max())
+    assert p.lib.planner_mode() == IDLE
+
+
 @settings(max_examples=25, deadline=None)
 @given(a=st.lists(st.floats(0, 1), min_size=N, max_size=N), b=st.lists(st.floats(0, 1), min_size=N, max_size=N))
 def test_shortest_move_from_rest_stays_inside_and_under_speed(m, a, b):

@@ -56,6 +56,15 @@ static void current_va(const joint_state_t *r, real_t v[], real_t a[])
     }
 }
 
+/* Whether the reference r rests exactly where the move in plan.scratch starts. */
+static uint8_t rests_where_move_starts(const joint_state_t *r)
+{
+    for (uint8_t j = 0; j < CORE_JOINTS; j++)
+        if (r->q[j] != plan.scratch.c[j][0] || r->v[j] != 0)
+            return 0;
+    return 1;
+}
+
 /* Duration at which the rest-to-rest minimum-jerk move from q0 to q1 peaks
  * (1.875 D / T) at the slowest joint's maximum speed; *slowest names that joint. */
 static real_t rest_to_rest_time(const real_t q0[], const real_t q1[], uint8_t *slowest)
@@ -265,7 +274,11 @@ uint8_t planner_move_to(const real_t q[CORE_JOINTS], real_t duration, uint8_t *b
         return stop_then_go(q);
     if (st != ST_OK)
         return st;
-    const uint32_t late_us = (plan.steps - steps0) * plan.tick_us;
+    uint32_t late_us = (plan.steps - steps0) * plan.tick_us;
+    /* from a rest the ticks meanwhile kept (a REPLACE's wait) the move starts
+     * at its beginning: that many ticks in would step the velocity */
+    if (late_us && at_rest && rests_where_move_starts(plan_ref()))
+        late_us = 0;
     if (late_us) {
         if (late_us >= d.dur_us)
             return ST_BAD_STATE;
