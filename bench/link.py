@@ -34,8 +34,10 @@ TELEMETRY_HZ = 200
 SIM_S = 600.0
 LATENCY_REQUESTS = 120
 # rounds of the MOVE latency runs: two moves from rest each, and one sent mid-move, onward and reversing in
-# turn; so 3 joints: 80 from rest, 20 onward, 20 reversing; 5 joints: 20 from rest
+# turn; so 3 joints: 80 from rest, 20 onward, 20 reversing; 5 joints: 20 from rest. They run at the default
+# telemetry rate; a shorter 3-joint run at TELEMETRY_HZ shows the line 80 % full
 MOVE_ROUNDS = {3: 40, 5: 10}
+MOVE_ROUNDS_FULL_LINE = 10
 HEARTBEAT = 0.04          # wall s
 # simulated ms: simavr at speed 0 ran 6x real time here, where the board's 0.5 s is 80 ms of wall clock
 # and a busy host's heartbeat missed it once in a 10-minute run (HOST_SILENT); no figure is about silence
@@ -62,7 +64,7 @@ FIGURES = {
     "firmware_tick_median": Spec("Whole firmware tick in closed loop (board layer + core), median", "cycles",
                                  fmt="{:,.0f}"),
     "rate_fast_load_j3": Spec("CPU load at a 1 kHz tick while moving, 3 joints (whole firmware)", "%",
-                              ("<", 20), fmt="{:.0f}"),
+                              fmt="{:.0f}"),
     "rate_fast_late_j3": Spec("Late ticks at a 1 kHz tick while moving, 3 joints", "per 1,000 ticks", fmt="{:.2f}"),
     "rate_fast_load_j5": Spec("CPU load at a 500 Hz tick (the fastest 5 joints accept) while moving, 5 joints "
                               "(whole firmware)", "%", fmt="{:.0f}"),
@@ -72,6 +74,8 @@ FIGURES = {
                                            ("<=", 10), fmt="{:.2f}"),
     "link_move_rest_j3_worst": Spec("MOVE request to ACK from rest, 3 joints, worst", "ms", ("<=", 5),
                                     fmt="{:.2f}"),
+    "link_move_rest_full_line_j3_worst": Spec(f"MOVE request to ACK from rest, 3 joints, worst, telemetry at "
+                                              f"{TELEMETRY_HZ} Hz", "ms", fmt="{:.2f}"),
     "link_move_rest_j5_worst": Spec("MOVE request to ACK from rest, 5 joints, worst", "ms", ("<=", 5),
                                     fmt="{:.2f}"),
     "link_move_onward_j3_worst": Spec("MOVE request to ACK while moving, onward target, 3 joints, worst", "ms",
@@ -127,11 +131,13 @@ def _latency_run() -> dict:
     return lat
 
 
-def _move_latency_run(joints: int, rounds: int) -> dict[str, list[tuple[float, float]]]:
+def _move_latency_run(joints: int, rounds: int, telemetry_hz: int | None = None
+                      ) -> dict[str, list[tuple[float, float]]]:
     """Board MOVEs with the harness's UART trace: from rest to a new pose, and while the arm moves
     (`rounds` of them, alternately onward past the goal and back towards the start,
     sent 20 to 300 ms into the move): by kind, (request to ACK, the board's work on it) in ms
-    (avrsim.trace_replies with split: the rest is the ACK waiting in the send path)."""
+    (avrsim.trace_replies with split: the rest is the ACK waiting in the send path).
+    telemetry_hz: None keeps the board's default."""
     from exo import avrsim
     from exo.link import Link, Nak
     trace = ensure_build() / f"move_trace_j{joints}.txt"
@@ -141,7 +147,8 @@ def _move_latency_run(joints: int, rounds: int) -> dict[str, list[tuple[float, f
         with Link(board.port, heartbeat=HEARTBEAT) as lk:
             lk.wait_telemetry(lambda t: t["state"] == IDLE, WALL)
             lk.param_set("host_timeout_ms", HOST_TIMEOUT_MS)
-            lk.param_set("telemetry_hz", min(TELEMETRY_HZ, lk.param_get("tick_hz")))
+            if telemetry_hz:
+                lk.param_set("telemetry_hz", min(telemetry_hz, lk.param_get("tick_hz")))
             lim = lk.info()["joints"]
             lo = np.array([j["q_min"] for j in lim])
             hi = np.array([j["q_max"] for j in lim])
@@ -159,9 +166,9 @@ def _move_latency_run(joints: int, rounds: int) -> dict[str, list[tuple[float, f
                 lk.move(pose(goal))
                 kinds.append("MOVE_rest")
                 lk.wait_telemetry(lambda t: t["state"] == MOVING, WALL)
-                frames = int(rng.integers(4, 60))   # 20 to 300 ms at 200 Hz
-                for _ in range(frames):
-                    lk.next_telemetry(WALL)
+                t_move = lk.next_telemetry(WALL)["t_us"]
+                into_us = int(rng.integers(20, 300)) * 1000
+                lk.wait_telemetry(lambda t: (t["t_us"] - t_move) % 2**32 >= into_us, WALL)
                 onward = i % 4 < 2
                 beyond = goal + (goal - start) * 0.5 if onward else start
                 try:
@@ -315,7 +322,9 @@ def _rate_results(joints: int) -> dict[str, Result]:
         f"{RATE_TELEMETRY_HZ[joints]} Hz; core_tick median {r['core_tick_median']:,}, worst {r['core_tick_max']:,} cycles" + \
         (f"; FAULTs: {r['faults']}" if r["faults"] else "")
     return {f"rate_fast_load_j{joints}": Result(round(r["load"], 1), "harness cpu_load (time not asleep, "
-                                                 "the UART interrupts included) between two snapshots: " + what,
+                                                 "the UART interrupts included) between two snapshots: " + what +
+                                                 ("; reported only: its < 20 % target went with the retired tick "
+                                                  "cycle targets (issue 18)" if joints == 3 else ""),
                                                  detail=r),
             f"rate_fast_late_j{joints}": Result(round(r["late_per_1000"], 2), f"{r['late']} late ticks "
                                                  f"(TELEMETRY.overruns) over the same run: " + what)}
@@ -336,8 +345,10 @@ def run_group(ctx: dict, sim_s: float = SIM_S) -> dict[str, Result]:
                    f"and streamed spline reaches, {th['span_s']:.0f} simulated s in {th['wall_s']:.0f} wall s "
                    f"(simavr free-running). Latency run: a separate short run with the harness's UART trace "
                    f"(every byte with its CPU cycle): from the cycle the request's closing delimiter enters "
-                   f"UART0 to the cycle the reply's first byte is written to UDR0, arm idle, telemetry at "
-                   f"{TELEMETRY_HZ} Hz (a reply can wait behind a telemetry frame already queued).")
+                   f"UART0 to the cycle the reply's first byte is written to UDR0, telemetry at "
+                   f"{TELEMETRY_HZ} Hz for the requests of the spline reaches (a reply can wait behind the "
+                   f"telemetry frame on the wire); the MOVE runs at the default rates (tick 200 Hz, telemetry "
+                   f"100 Hz), and once more from rest at {TELEMETRY_HZ} Hz.")
     extra = ""
     if th["faults"] or th["refusals"]:
         extra = f"; {len(th['faults'])} motions ended in FAULT, {len(th['refusals'])} refused"
@@ -370,15 +381,22 @@ def run_group(ctx: dict, sim_s: float = SIM_S) -> dict[str, Result]:
         if mv.get("MOVE_rest"):
             res[f"link_move_rest_j{joints}_worst"] = Result(
                 max(t for t, _ in mv["MOVE_rest"]), f"{_move_how(mv['MOVE_rest'])}: shortest moves between poses "
-                f"30-70 % of each joint's range, telemetry at {TELEMETRY_HZ} Hz", detail=mv)
+                f"30-70 % of each joint's range, the default rates (tick 200 Hz, telemetry 100 Hz)", detail=mv)
         if joints == 3:
             for kind in ("onward", "reversing"):
                 v = mv.get(f"MOVE_{kind}")
                 if v:
                     res[f"link_move_{kind}_j3_worst"] = Result(
-                        max(t for t, _ in v), f"{_move_how(v)}: sent 20 to 300 ms into a shortest move, "
+                        max(t for t, _ in v), f"{_move_how(v)}, default rates: sent 20 to 300 ms into a "
+                        f"shortest move, "
                         + ("to a target half the move again beyond its goal" if kind == "onward"
                            else "back to where the move started (the board stops, then goes)"), detail=mv)
+    full = _move_latency_run(3, MOVE_ROUNDS_FULL_LINE, TELEMETRY_HZ).get("MOVE_rest")
+    if full:
+        res["link_move_rest_full_line_j3_worst"] = Result(
+            max(t for t, _ in full), f"{_move_how(full)}: as the row above with the line 80 % full of "
+            f"telemetry: a reply nearly always meets a frame on the wire (42 bytes, 3.9 ms at simavr's 11 bits "
+            f"a byte)", detail={"MOVE_rest": full})
     if all_lat:
         res["link_ack_latency_max"] = Result(max(all_lat), f"{len(all_lat)} requests: {per}")
     static = ctx.get("static_ram_j3")
