@@ -213,10 +213,12 @@ def trace_replies(trace: str | os.PathLike, split: bool = False) -> list[tuple]:
     """From a harness trace (start(trace=...)): each reply the board sent to a request,
     as (request name, reply name, ms of board time from the request's last byte to the
     reply's first). Telemetry and events are not replies. With split, each also gets the
-    part of those ms the board spent on the request: up to the first return of core_rx
-    (a "D" line) one byte time or more after the request's last byte entered the line
-    (the firmware reads a byte one byte time after it enters); the rest the reply waited
-    in the board's send path (behind frames queued or on the wire)."""
+    part of those ms the board spent on the request: up to the last return of core_rx
+    (a "D" line) before the reply's first byte, if one came one byte time or more after the
+    request's last byte entered the line (the firmware reads a byte one byte time after it
+    enters; an earlier return handled an earlier chunk of the request); the rest the reply
+    waited in the board's send path (behind frames queued or on the wire). A frame from the
+    host handled while the reply waits moves that wait into the work."""
     rx, tx, done = _read_trace(trace)
     sent: dict[int, tuple[int, str]] = {}
     for _, end, fr in _timed_frames(rx):
@@ -232,7 +234,7 @@ def trace_replies(trace: str | os.PathLike, split: bool = False) -> list[tuple]:
                 if not split:
                     out.append((name, fr.name, ms))
                     continue
-                i = bisect.bisect_left(done, end + TRACE_BYTE_CYCLES)
-                work = (min(done[i], start) - end) / F_CPU * 1e3 if i < len(done) else ms
+                i = bisect.bisect_right(done, start) - 1
+                work = (done[i] - end) / F_CPU * 1e3 if i >= 0 and done[i] >= end + TRACE_BYTE_CYCLES else ms
                 out.append((name, fr.name, ms, work))
     return out
