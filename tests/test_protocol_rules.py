@@ -426,7 +426,7 @@ def test_resume_after_holding_a_stop_goes_on_with_the_stop(m):
         states.append(b.s.state)
         if b.s.state == IDLE:
             break
-    assert states[0] == MOVING and states[-1] == IDLE and STOPPING not in states
+    assert states[0] == STOPPING and states[-1] == IDLE and MOVING not in states
     assert b.lib.planner_depth() == 0
 
 

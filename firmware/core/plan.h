@@ -21,6 +21,7 @@ typedef struct {
     slot_t queue[CORE_QUEUE_LEN];
     uint8_t head, count;       /* running segment index, segments queued */
     uint8_t mode;              /* enum planner_mode */
+    uint8_t held_mode;         /* the mode a hold interrupted: RESUME goes back to it */
     uint8_t done;              /* a motion ended at rest (planner_take_done) */
     uint8_t epoch;             /* bumped when the queue is dropped or replaced (a segment
                                   validated meanwhile no longer belongs to it) */

@@ -244,6 +244,7 @@ uint8_t planner_replace(int32_t ahead_us, const segment_t *s, uint8_t *bad_joint
 void planner_hold(void)
 {
     if (plan_moving()) {
+        plan.held_mode = plan.mode;   /* running, or a stop under way */
         plan.mode = PLAN_HOLDING;
         plan_ref_rest(plan_ref()->q);   /* velocity and acceleration drop to zero */
     }
@@ -253,7 +254,7 @@ uint8_t planner_resume(void)
 {
     if (plan.mode != PLAN_HOLDING)
         return ST_BAD_STATE;
-    plan.mode = plan.count ? PLAN_RUNNING : PLAN_IDLE;
+    plan.mode = plan.count ? plan.held_mode : PLAN_IDLE;
     return ST_OK;
 }
 
