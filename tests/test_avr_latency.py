@@ -16,13 +16,17 @@ require_avr_toolchain()
 
 from exo import avrsim                       # noqa: E402
 from exo import protocol as P                # noqa: E402
+from exo.kinematics import Exo3              # noqa: E402
 from exo.link import Link, Nak               # noqa: E402
+from exo.planning import plan_reach          # noqa: E402
 
 IDLE, MOVING, FAULT = 1, 2, 5
 WALL = 120.0
 ROUNDS = 8                  # two MOVEs from rest each, and one mid-move: onward and reversing in turn
 REST_WORST_MS = 5.0
 IN_MOTION_WORST_MS = 10.0
+SEGMENT_MEDIAN_MS, SEGMENT_WORST_MS = 5.0, 10.0
+REACHES = [(-20, 30, 60), (10, 40, 80), (-30, 35, 45), (5, 45, 70)]   # deg: where the hand reaches to
 TICK_MS = 1.2               # the firmware's whole tick, worst (bench: about 18k cycles with 5 joints)
 
 
@@ -90,3 +94,26 @@ def test_five_joint_move_from_rest_waits_only_for_the_frame_on_the_wire(tmp_path
         if kind == "rest":
             assert work <= 3.0, (kind, ms, work)
         assert ms - work <= frame_ms("TELEMETRY", 5) + TICK_MS, (kind, ms, work)
+
+
+def test_segment_latency_within_the_targets(tmp_path):
+    """The segments of straight-line reaches (Cartesian minimum jerk, fitted by the host), each
+    checked over its whole duration before its ACK: median within 5 ms, worst within 10."""
+    trace = tmp_path / "trace_seg.txt"
+    arm = Exo3()
+    with avrsim.start(speed=0, seed=3, trace=trace) as board, Link(board.port, heartbeat=0.04) as lk:
+        lk.wait_telemetry(lambda t: t["state"] == IDLE, WALL)
+        lk.param_set("host_timeout_ms", 5000)
+        for pose in REACHES:
+            lk.stop()                                          # at rest: drops what was queued
+            q = np.array(lk.wait_telemetry(lambda t: True, WALL)["q_ref"])
+            for dur, c in plan_reach(arm.fk(q), arm.fk(np.radians(pose))).segments:
+                try:
+                    lk.segment(dur, c)
+                except Nak:
+                    break
+        board.command("quit")
+    seg = [r[2] for r in avrsim.trace_replies(trace) if r[0] == "SEGMENT" and r[1] == "ACK"]
+    assert len(seg) >= 10, seg
+    assert np.median(seg) <= SEGMENT_MEDIAN_MS, sorted(seg)
+    assert max(seg) <= SEGMENT_WORST_MS, sorted(seg)
