@@ -392,15 +392,20 @@ def test_stop_then_go_refused_when_the_plan_outran_its_start(m):
     np.testing.assert_allclose(qs, untouched, atol=Q_TOL)
 
 
-@pytest.mark.parametrize("at, lead", [(180, LEAD), (186, 2 * LEAD)])
-def test_stop_then_go_from_inside_a_stream_of_short_segments(m, at, lead):
+@pytest.mark.parametrize("at, lead, prepared", [(180, LEAD, True), (186, LEAD, True), (186, 2 * LEAD, False)])
+def test_stop_then_go_from_inside_a_stream_of_short_segments(m, at, lead, prepared):
     """A shortest move of 0.01 rad streamed as host segments, 20 ms each around
     its peak speed, and a MOVE back `at` ticks in: the point 40 ms on lies
     segments ahead; the stream runs to it, then the stop and the move back,
-    continuous, safe, to the goal. Where no stop fits there (at the peak,
-    still accelerating) the stop starts 80 ms on. (No ticks in the yields
-    here: a segment ending during the MOVE's checks refuses it, BAD_STATE.)"""
+    continuous, safe, to the goal. The stop is built in integers
+    (board_stop_at), whose speed bound fits one even at the peak; where the
+    preparation is stale it is built in float, whose looser bound fits none
+    there (at the peak, still accelerating), so the stop starts 80 ms on. (No
+    ticks in the yields here: a segment ending during the MOVE's checks
+    refuses it, BAD_STATE.)"""
     p = Planner(m)
+    if not prepared:   # a stop_time a float's last bit away: the same stops, the preparation stale
+        p.lib.settings.stop_time = float(np.nextafter(np.float32(p.lib.settings.stop_time), np.float32(1)))
     q0 = p.state()[0]
     D = 0.01
     T = float(np.max(1.875 * D / p.vmax)) * (1 + 1e-6)
@@ -516,12 +521,17 @@ def test_new_target_mid_motion_is_continuous(m):
     before = p.state()
     assert p.move(b, 0.0) == ST_OK
     after = p.state()
-    for x, y in zip(before, after):
-        np.testing.assert_allclose(x, y, atol=1e-12)   # position, velocity, acceleration kept
+    for x, y in zip(before[:2], after[:2]):
+        np.testing.assert_allclose(x, y, atol=1e-12)   # position, velocity kept
+    # and the acceleration, as the slots' integers give it: the new segment's
+    # own is its start value rounded to its mantissas
+    np.testing.assert_allclose(before[2], after[2], rtol=1e-6, atol=1e-9)
     q2, v2 = p.run_until_idle()
     qs = np.vstack([q1, q2])
     assert_safe(p, qs)
-    np.testing.assert_allclose(qs[-1], b, atol=Q_TOL)
+    # the end within the mantissas' rounding: a 33 s move from speed has coefficients
+    # near 2^5 rad, so 6 roundings of 2^-23 rad
+    np.testing.assert_allclose(qs[-1], b, atol=4e-7)
     assert np.abs(np.diff(np.vstack([v1, v2]), axis=0)).max() < 1e-3
 
 

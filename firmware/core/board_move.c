@@ -4,8 +4,9 @@
  * moving state, a smooth stop followed by a move from rest. */
 #include "plan.h"
 #include "board_stop.h"
+#include "fixed.h"
+#include <math.h>
 #include "joint_config.h"
-#include "quintic.h"
 #include "real.h"
 #include "status.h"
 #include "yield.h"
@@ -13,6 +14,18 @@
 #define MIN_MOVE_TIME 0.05f    /* s: shortest move the board plans */
 #define REPLAN_LEAD_US 40000u  /* us: how far ahead a stop-then-go starts (stop_then_go) */
 #define REST_MOVE_ONE_PIECE_US 4000u   /* us: tick periods from which a move from rest is made in one piece */
+
+/* PLANNER_CONT_TOL_Q and _V in fixed.h units */
+#define FX_TOL_Q ((int32_t)(PLANNER_CONT_TOL_Q * FX_ONE))
+#define FX_TOL_V ((int32_t)(PLANNER_CONT_TOL_V * FX_ONE))
+
+/* Whether fixed.h values x and y are within tol (no overflow: both are
+ * references of an arm inside its limits and speeds). */
+static uint8_t near_fx(int32_t x, int32_t y, int32_t tol)
+{
+    const int32_t d = x - y;
+    return d <= tol && d >= -tol;
+}
 
 /* The quintic from (q0, v0, a0) to q1 at rest in t seconds: what
  * quintic_from_boundary gives with v1 = a1 = 0 (the same floats: the terms
@@ -71,6 +84,30 @@ static real_t rest_to_rest_time(const real_t q0[], const real_t q1[], uint8_t *s
     return t;
 }
 
+/* Whether the move from q0 (v0, a0) to q1 at rest in t seconds (to_rest)
+ * surely exceeds a speed bound: its speed halfway, (1.875 h - 0.4375 V -
+ * 0.03125 A) / t, beyond v_max by more than the whole-segment check's slack
+ * and every rounding (the float one here, the mantissas' there, both below
+ * 1e-6 of the coefficients' size). A point of the curve outside is inside its
+ * hull, so the check refuses every move this refuses: a cheap way past the
+ * durations that fail. Tests joint *first first; *first becomes the joint
+ * that fails. */
+static uint8_t surely_too_fast(const real_t q0[], const real_t q1[], real_t t, const real_t v0[],
+                               const real_t a0[], uint8_t *first)
+{
+    for (uint8_t i = 0; i < CORE_JOINTS; i++) {
+        const uint8_t j = (uint8_t)((*first + i) % CORE_JOINTS);
+        const real_t h = q1[j] - q0[j], V = v0[j] * t, A = a0[j] * t * t;
+        const real_t mid = 1.875f * h - 0.4375f * V - 0.03125f * A;
+        const real_t size = REAL_ABS(q0[j]) + 32 * (REAL_ABS(h) + REAL_ABS(V) + REAL_ABS(A));
+        if (REAL_ABS(mid) > joint_cfg[j].v_max * t * 1.001f + size * 1e-6f) {
+            *first = j;
+            return 1;
+        }
+    }
+    return 0;
+}
+
 /* A move from q0 (v0, a0) to q1 at rest in t seconds, built, converted (into
  * d, end) and checked joint by joint, starting with joint *first, the one
  * that failed the last try: a failing try costs one joint. Due ticks run
@@ -99,14 +136,27 @@ static uint8_t try_move(const real_t q0[], const real_t q1[], real_t t, const re
     return ST_OK;
 }
 
+/* The state where the stop in slot s ends, at rest (what
+ * trajectory_convert_joint gives for the end of a converted segment). */
+static void stop_end(const slot_t *s, joint_state_t *end)
+{
+    for (uint8_t j = 0; j < CORE_JOINTS; j++) {
+        const int32_t *m = s->m[j];
+        end->q[j] = ldexp((real_t)(m[0] + m[1] + m[2] + m[3] + m[4] + m[5]), s->e[j] - 28);
+        end->v[j] = end->a[j] = 0;
+    }
+}
+
 /* A new target no single quintic reaches within the speed limits from the
  * current (moving, accelerating) state: stop smoothly, then minimum jerk from
- * rest. Building and converting both take milliseconds of the CPU, so due
- * ticks run meanwhile and the plan goes on: the stop starts where the plan
- * will be REPLAN_LEAD_US from now (the segment running then ends there, what
- * follows is dropped), or twice that where no stop fits (at the peak of a
- * move at full speed, still accelerating). Refused (BAD_STATE) if the plan
- * reached that point or changed course first. Both checks are analytic. */
+ * rest. Building and converting take time of the CPU, so due ticks run
+ * meanwhile and the plan goes on: the stop starts where the plan will be
+ * REPLAN_LEAD_US from now (the segment running then ends there, what follows
+ * is dropped), or twice that where no stop fits (at the peak of a move at
+ * full speed, still accelerating). Refused (BAD_STATE) if the plan reached
+ * that point or changed course first. The stop is built in integers from the
+ * queued slot (board_stop_at), in float where that finds none (or the
+ * preparation is stale); both checks are analytic. */
 static uint8_t stop_then_go(const real_t q[CORE_JOINTS])
 {
     uint8_t k, fits, st = ST_OK;
@@ -125,14 +175,20 @@ static uint8_t stop_then_go(const real_t q[CORE_JOINTS])
         }
         if (us > plan.queue[k].dur_us)
             us = plan.queue[k].dur_us;   /* the plan ends sooner: from its end */
-        trajectory_state(&plan.queue[k], us, q0, v0, a0);
-        fits = board_stop_build(q0, v0, a0);
+        fits = board_stop_at(&plan.queue[k], us, &d[0]);
+        if (fits) {
+            stop_end(&d[0], &end);
+        } else {
+            trajectory_state(&plan.queue[k], us, q0, v0, a0);
+            fits = board_stop_build(q0, v0, a0);
+            if (fits)
+                trajectory_convert(&d[0], &end, &plan.scratch, 1, 1);
+        }
         lead *= 2;
     } while (!fits && lead <= 2 * REPLAN_LEAD_US);
     if (!fits)
         st = ST_SPEED;
     else {
-        trajectory_convert(&d[0], &end, &plan.scratch, 1, 1);
         uint8_t slowest = 0;
         real_t t = rest_to_rest_time(end.q, q, &slowest);
         if (t < MIN_MOVE_TIME)
@@ -243,8 +299,14 @@ uint8_t planner_move_to(const real_t q[CORE_JOINTS], real_t duration, uint8_t *b
             const real_t t = t0 * f;
             if (t < MIN_MOVE_TIME)
                 continue;
-            st = try_move(r->q, q, t, v0, a0, &d, &end, &first, bad_joint);
-            converted = 1;
+            if (trajectory_duration_ok(t, plan.tick_us) && surely_too_fast(r->q, q, t, v0, a0, &first)) {
+                st = ST_SPEED;
+                if (bad_joint)
+                    *bad_joint = first;
+            } else {
+                st = try_move(r->q, q, t, v0, a0, &d, &end, &first, bad_joint);
+                converted = 1;
+            }
             if (f >= 1.0f && !seen_t0) {
                 seen_t0 = 1;
                 at_t0 = st;
@@ -269,12 +331,13 @@ uint8_t planner_move_to(const real_t q[CORE_JOINTS], real_t duration, uint8_t *b
     if (late_us) {
         if (late_us >= d.dur_us)
             return ST_BAD_STATE;
-        r = plan_ref();   /* where the ticks run meanwhile took the reference */
-        const real_t tau = (real_t)late_us / (plan.scratch.duration * 1e6f);
+        /* the new segment there, as the tick will evaluate it, against the
+         * reference the ticks run meanwhile left (both fixed.h) */
+        const uint32_t tau = trajectory_tau(&d, late_us);
         for (uint8_t j = 0; j < CORE_JOINTS; j++) {
-            real_t qn, vn;
-            quintic_eval(plan.scratch.c[j], plan.scratch.duration, tau, &qn, &vn, 0);
-            if (!plan_near(qn, r->q[j], PLANNER_CONT_TOL_Q) || !plan_near(vn, r->v[j], PLANNER_CONT_TOL_V))
+            int32_t qn, vn;
+            trajectory_eval(&d, j, tau, &qn, &vn);
+            if (!near_fx(qn, plan.fx_q[j], FX_TOL_Q) || !near_fx(vn, plan.fx_v[j], FX_TOL_V))
                 return duration <= 0 ? stop_then_go(q) : ST_BAD_STATE;
         }
     }

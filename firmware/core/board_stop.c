@@ -332,23 +332,6 @@ static uint8_t stop_fit(stop_joint_t o[], slot_t *d)
     return 0;
 }
 
-/* 3 x and 5 x by shifts and adds (avr-gcc calls a library for the product) */
-static inline int32_t times3(int32_t x) { return (int32_t)((uint32_t)x << 1) + x; }
-static inline int32_t times5(int32_t x) { return (int32_t)((uint32_t)x << 2) + x; }
-
-/* The normalised second derivative / 8 of joint j of slot s at t (tau
- * 2^16), s's mantissa units: Horner on k (k - 1) m[k] / 8. (The stop's
- * starting acceleration needs no more of tau; its bounds are checked on the
- * stop as built.) */
-static inline int32_t second_derivative(const slot_t *s, uint8_t j, uint16_t t)
-{
-    const int32_t *m = s->m[j];
-    int32_t p = times5(m[5]) >> 1;
-    p = fx_times_16(p, t) + (times3(m[4]) >> 1);
-    p = fx_times_16(p, t) + (times3(m[3]) >> 2);
-    return fx_times_16(p, t) + (m[2] >> 2);
-}
-
 /* The smooth stop in integers from the reference (the tick's fx_q, fx_v) on
  * the running slot. 0 when none fits or prep is stale. */
 static uint8_t stop_fast(void)
@@ -360,7 +343,7 @@ static uint8_t stop_fast(void)
     const uint32_t r2 = ratio_squared(s);
     stop_joint_t o[CORE_JOINTS];
     for (uint8_t j = 0; j < CORE_JOINTS; j++)
-        if (!stop_joint(&o[j], plan.fx_q[j], plan.fx_v[j], second_derivative(s, j, t), s->e[j], s->vz, r2))
+        if (!stop_joint(&o[j], plan.fx_q[j], plan.fx_v[j], trajectory_second_derivative(s, j, t), s->e[j], s->vz, r2))
             return 0;
     if (!stop_fit(o, plan.queue))
         return 0;
@@ -379,8 +362,8 @@ static uint8_t stop_from_end(const slot_t *s, slot_t *d)
     stop_joint_t o[CORE_JOINTS];
     for (uint8_t j = 0; j < CORE_JOINTS; j++) {
         const int32_t *m = s->m[j];
-        const int32_t d1 = m[1] + 2 * m[2] + times3(m[3]) + 4 * m[4] + times5(m[5]);
-        const int32_t d2 = (m[2] >> 2) + (times3(m[3]) >> 2) + (times3(m[4]) >> 1) + (times5(m[5]) >> 1);
+        const int32_t d1 = m[1] + 2 * m[2] + fx_times3(m[3]) + 4 * m[4] + fx_times5(m[5]);
+        const int32_t d2 = (m[2] >> 2) + (fx_times3(m[3]) >> 2) + (fx_times3(m[4]) >> 1) + (fx_times5(m[5]) >> 1);
         const int32_t v = shift_round(fx_mulhi(d1, s->vk), (int8_t)(s->vz + s->e[j]));
         if (!stop_joint(&o[j], trajectory_end_q(s, j), v, d2, s->e[j], s->vz, r2))
             return 0;
@@ -400,7 +383,7 @@ uint8_t board_stop_at(const slot_t *s, uint32_t us, slot_t *d)
     for (uint8_t j = 0; j < CORE_JOINTS; j++) {
         int32_t q, v;
         trajectory_eval(s, j, t, &q, &v);
-        if (!stop_joint(&o[j], q, v, second_derivative(s, j, (uint16_t)(t >> 16)), s->e[j], s->vz, r2))
+        if (!stop_joint(&o[j], q, v, trajectory_second_derivative(s, j, (uint16_t)(t >> 16)), s->e[j], s->vz, r2))
             return 0;
     }
     return stop_fit(o, d);

@@ -234,4 +234,8 @@ static inline __attribute__((always_inline)) int32_t fx_times_16(int32_t p, uint
     return (int32_t)(p < 0 ? r - ((uint32_t)t << 16) : r);
 }
 
+/* 3 x and 5 x by shifts and adds (avr-gcc calls a library for the product) */
+static inline int32_t fx_times3(int32_t x) { return (int32_t)((uint32_t)x << 1) + x; }
+static inline int32_t fx_times5(int32_t x) { return (int32_t)((uint32_t)x << 2) + x; }
+
 #endif

@@ -58,7 +58,7 @@ uint8_t plan_moving(void)
 void plan_ref_accel(void)
 {
     if (plan_moving() && plan.count > 0)
-        trajectory_state(&plan.queue[plan.head], plan.seg_us, 0, 0, ref.a);
+        trajectory_accel(&plan.queue[plan.head], plan.seg_us, ref.a);
 }
 
 slot_t *plan_slot(uint8_t n)

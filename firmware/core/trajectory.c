@@ -145,6 +145,33 @@ void trajectory_state(const slot_t *s, uint32_t us, real_t q[], real_t v[], real
     }
 }
 
+/* Horner on k (k - 1) m[k] / 8 at t (tau * 2^32), with 16 bits of tau or
+ * all 32 (full) */
+static inline __attribute__((always_inline)) int32_t second_derivative(const slot_t *s, uint8_t j, uint32_t t,
+                                                                       uint8_t full)
+{
+    const int32_t *m = s->m[j];
+    const uint16_t t16 = (uint16_t)(t >> 16);
+    int32_t p = fx_times5(m[5]) >> 1;
+    p = (full ? fx_times(p, t) : fx_times_16(p, t16)) + (fx_times3(m[4]) >> 1);
+    p = (full ? fx_times(p, t) : fx_times_16(p, t16)) + (fx_times3(m[3]) >> 2);
+    return (full ? fx_times(p, t) : fx_times_16(p, t16)) + (m[2] >> 2);
+}
+
+int32_t trajectory_second_derivative(const slot_t *s, uint8_t j, uint16_t t)
+{
+    return second_derivative(s, j, (uint32_t)t << 16, 0);
+}
+
+void trajectory_accel(const slot_t *s, uint32_t us, real_t a[])
+{
+    /* d^2q/dt^2 = 8 d2 2^(e - 28) / T^2 rad/s^2 */
+    const uint32_t t = us < s->dur_us ? trajectory_tau(s, us) : 0xFFFFFFFFUL;
+    const real_t rate = s->inv_us * 1e6f, rate2 = rate * rate;
+    for (uint8_t j = 0; j < CORE_JOINTS; j++)
+        a[j] = ldexp((real_t)second_derivative(s, j, t, 1), s->e[j] - 25) * rate2;
+}
+
 uint32_t trajectory_tau(const slot_t *s, uint32_t us)
 {
     /* tau * 2^32 = us * 2^32 / dur_us (us < dur_us, so < 2^32) */

@@ -67,6 +67,13 @@ void trajectory_coeffs(const slot_t *s, uint8_t j, real_t c[6]);
  * NULL. */
 void trajectory_state(const slot_t *s, uint32_t us, real_t q[], real_t v[], real_t a[]);
 
+/* The acceleration (rad/s^2) of every joint at us into slot s, from the
+ * integers (us from its duration on: the end). */
+void trajectory_accel(const slot_t *s, uint32_t us, real_t a[]);
+/* (d^2q/dtau^2) / 8 of joint j of slot s at t (tau * 2^16), in its mantissa
+ * units (2^(e - 28) rad): Horner on k (k - 1) m[k] / 8. */
+int32_t trajectory_second_derivative(const slot_t *s, uint8_t j, uint16_t t);
+
 /* tau * 2^32 at us into slot s (us below its duration). */
 uint32_t trajectory_tau(const slot_t *s, uint32_t us);
 /* Position and velocity of joint j at t (tau * 2^32), fixed.h units. */
