@@ -159,19 +159,6 @@ void planner_prepare(void)
     prep.ready = 1;
 }
 
-/* The number of bits of x (0 for 0), a byte at a time. */
-static uint8_t bit_length(uint32_t x)
-{
-    uint8_t n = 0;
-    while (x >> 8) {
-        x >>= 8;
-        n += 8;
-    }
-    for (uint8_t b = (uint8_t)x; b; b >>= 1)
-        n++;
-    return n;
-}
-
 /* x 2^z, rounded to nearest; callers keep a left shift from overflowing */
 static inline int32_t shift_round(int32_t x, int8_t z)
 {
@@ -255,14 +242,14 @@ static inline uint8_t stop_joint(stop_joint_t *o, int32_t q, int32_t v, int32_t 
     /* e so that |q| < 2^26, |v| < 2^24 and |a| < 2^22: the mantissas' sum
      * (|q| + 5 |v| + 17 |a|) stays below 2^28 */
     int8_t e = 4;
-    const int8_t ea = (int8_t)(bit_length(magnitude(y)) + sa - 22);
+    const int8_t ea = (int8_t)(fx_bit_length(magnitude(y)) + sa - 22);
     if (ea > e) e = ea;
     if (magnitude(x) >= prep.x_big) {   /* rare: the bit length needed only then */
-        const int8_t ev = (int8_t)(bit_length(magnitude(x)) + sv - 24);
+        const int8_t ev = (int8_t)(fx_bit_length(magnitude(x)) + sv - 24);
         if (ev > e) e = ev;
     }
     if (magnitude(q) >= (1UL << 26)) {
-        const int8_t eq = (int8_t)(bit_length(magnitude(q)) - 22);
+        const int8_t eq = (int8_t)(fx_bit_length(magnitude(q)) - 22);
         if (eq > e) e = eq;
     }
     if (e > 20)

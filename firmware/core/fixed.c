@@ -63,3 +63,16 @@ int8_t fx_mantissas(const real_t c[6], int32_t m[6])
     }
     return (int8_t)e;
 }
+
+uint8_t fx_bit_length(uint32_t x)
+{
+    /* a byte at a time: variable shifts are loops on the AVR */
+    uint8_t n = 0;
+    while (x >> 8) {
+        x >>= 8;
+        n += 8;
+    }
+    for (uint8_t b = (uint8_t)x; b; b >>= 1)
+        n++;
+    return n;
+}

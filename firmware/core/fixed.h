@@ -37,4 +37,7 @@ int32_t fx_mulhi(int32_t p, uint32_t t);
  * 2^28 in size. Returns e. The coefficients must be finite and below 2^20. */
 int8_t fx_mantissas(const real_t c[6], int32_t m[6]);
 
+/* The number of bits of x (0 for 0). */
+uint8_t fx_bit_length(uint32_t x);
+
 #endif

@@ -129,41 +129,35 @@ static int32_t mean_down(int32_t a, int32_t b)
     return (a >> 1) + (b >> 1) + (a & b & 1);
 }
 
-/* De Casteljau at 1/2 on n coefficients, each average rounded down: the left
- * half's (right: the right half's) into half. */
-static void split(const int32_t b[6], uint8_t n, uint8_t right, int32_t half[6])
+/* De Casteljau at 1/2 on the n coefficients b, each average rounded down,
+ * in place: the left half's into left, and b, whose entry i was last
+ * averaged in row n - 1 - i, ends as the right half's. */
+static void split(int32_t b[6], uint8_t n, int32_t left[6])
 {
-    int32_t w[6];
-    for (uint8_t i = 0; i < n; i++)
-        w[i] = b[i];
-    const uint8_t last = (uint8_t)(n - 1);
-    half[right ? last : 0] = right ? w[last] : w[0];
+    left[0] = b[0];
     for (uint8_t k = 1; k < n; k++) {
         for (uint8_t i = 0; i + k < n; i++)
-            w[i] = mean_down(w[i], w[i + 1]);
-        if (right)
-            half[last - k] = w[last - k];
-        else
-            half[k] = w[0];
+            b[i] = mean_down(b[i], b[i + 1]);
+        left[k] = b[0];
     }
 }
 
-/* The piece b at depth: proven, refused, or split and each half tried. */
-static uint8_t check_piece(const int32_t b[6], uint8_t depth, uint8_t what, const bounds_t *lim)
+/* The piece b at depth: proven, refused, or split and each half tried (b
+ * itself becomes the right half). */
+static uint8_t check_piece(int32_t b[6], uint8_t depth, uint8_t what, const bounds_t *lim)
 {
     uint8_t sure;
     const uint8_t verdict = hull(b, depth, what, lim, &sure);
     if (verdict == ST_OK || sure || depth >= MAX_DEPTH)
         return verdict;
-    int32_t half[6];
-    for (uint8_t right = 0; right < 2; right++) {
-        core_yield();
-        split(b, what == CHECK_POSITION ? 6 : 5, right, half);
-        const uint8_t st = check_piece(half, (uint8_t)(depth + 1), what, lim);
-        if (st != ST_OK)
-            return st;
-    }
-    return ST_OK;
+    int32_t left[6];
+    core_yield();
+    split(b, what == CHECK_POSITION ? 6 : 5, left);
+    const uint8_t st = check_piece(left, (uint8_t)(depth + 1), what, lim);
+    if (st != ST_OK)
+        return st;
+    core_yield();
+    return check_piece(b, (uint8_t)(depth + 1), what, lim);
 }
 
 /* The speed pieces' coefficients and the bound in their scale: dq/dtau =
@@ -179,15 +173,19 @@ static void speed_pieces(const int32_t m[6], real_t vt, int32_t b[5], bounds_t *
         n[j] = (int32_t)(j + 1) * m[j + 1];
         x += magnitude(n[j]) >> 2;
     }
-    int8_t t = 0;
+    /* x <= 2^L, the least such L (x >= 4) */
+    const int8_t L = (int8_t)fx_bit_length(x - 1);
+    int8_t t;
     if (x > (1UL << 24)) {
-        /* down by k = -t with x <= 2^(24 + k): sum |n >> k| <= 4 x / 2^k + 5 <= 2^26 + 5 */
-        while (x > (1UL << (24 - t)))
-            t--;
+        /* down by k = -t = L - 24, the least k with x <= 2^(24 + k):
+         * sum |n >> k| <= 4 x / 2^k + 5 <= 2^26 + 5 */
+        t = (int8_t)(24 - L);
     } else {
-        /* up by t with x <= 2^(25 - t): sum |n| 2^t <= 4 x 2^t <= 2^27, exact */
-        while (t < 23 && x <= (1UL << (24 - t)))
-            t++;
+        /* up by t = 25 - L (at most 23), the most with x <= 2^(25 - t):
+         * sum |n| 2^t <= 4 x 2^t <= 2^27, exact */
+        t = (int8_t)(25 - L);
+        if (t > 23)
+            t = 23;
     }
     for (uint8_t j = 0; j < 5; j++)
         n[j] = t >= 0 ? (int32_t)((uint32_t)n[j] << t) : n[j] >> -t;
