@@ -12,8 +12,11 @@ violation accepted is a failure); of the segments inside, the share it refuses
 is its false-refusal rate.
 
 Cost: bench/avr/check_bench.c in simavr (cycles between GPIOR0 marks): the
-check of one joint on a set of moves from moving states, and planner_append
-(conversion, check and continuity) of a host segment, 3 joints."""
+check of one joint on a set of moves from moving states, planner_append
+(conversion, check and continuity) of a host segment, 3 joints, and
+planner_move_to of the link run's shortest MOVEs while the arm moves (the
+same poses and instants, bench/link.py's move_rounds), onward and reversing,
+the board's own work without the ticks that run in its yields."""
 from __future__ import annotations
 
 import subprocess
@@ -40,6 +43,10 @@ FIGURES = {
                                    fmt="{:,.0f}"),
     "avr_check_joint_worst": Spec("Whole-segment check of one joint on the AVR, worst", "cycles",
                                   fmt="{:,.0f}"),
+    "avr_move_onward_j3_worst": Spec("planner_move_to while moving, onward target, 3 joints, worst (no ticks in "
+                                     "its yields)", "cycles", fmt="{:,.0f}"),
+    "avr_move_reversing_j3_worst": Spec("planner_move_to while moving, reversing, 3 joints, worst (no ticks in its "
+                                        "yields)", "cycles", fmt="{:,.0f}"),
     "avr_append_j3_median": Spec("planner_append of a host segment on the AVR (convert, check, continuity), "
                                  "3 joints, median", "cycles", fmt="{:,.0f}"),
 }
@@ -130,6 +137,37 @@ def _quality(check) -> tuple[float, int, int]:
     return 100.0 * refused_inside / n_inside, accepted_outside, n_inside
 
 
+MOVE_ROUNDS = 40   # as bench/link.py's 3-joint MOVE run: 20 onward, 20 reversing
+
+
+def write_move_cases(path: Path, joints: int = 3, rounds: int = MOVE_ROUNDS) -> None:
+    """move_cases.h for check_bench.c: link.py's MOVE rounds as fractions of each joint's range."""
+    from link import move_rounds
+    rows = move_rounds(joints, rounds, [0.0] * joints, [1.0] * joints)
+
+    def table(name, key):
+        return (f"static const float {name}[][CORE_JOINTS] = {{\n"
+                + ",\n".join("    {" + ", ".join(f"{x:.9g}f" for x in r[key]) + "}" for r in rows) + "\n};\n")
+    path.write_text(f"/* written by bench/checks.py from bench/link.py's move_rounds */\n#define MOVE_CASES {len(rows)}\n"
+                    + table("move_start", "start") + table("move_goal", "goal") + table("move_then", "then")
+                    + "static const uint8_t move_frames[] = {" + ", ".join(str(r["frames"]) for r in rows) + "};\n"
+                    + "static const uint8_t move_onward[] = {"
+                    + ", ".join("1" if r["kind"] == "MOVE_onward" else "0" for r in rows) + "};\n")
+
+
+def move_cost(cycles: Path, core: list[str], out: Path, kind: str, include: Path = ROOT / "firmware/core") -> dict:
+    """check_bench.c's planner_move_to while moving (kind "onward" or "reversing") in simavr: cycles.c's figures.
+    core: the sources, include: their headers (another commit's, for a before figure)."""
+    from avr_tick import AVR_FLAGS, _measure
+    write_move_cases(out / "move_cases.h")
+    what = 3 if kind == "onward" else 4
+    elf = out / f"check_bench{what}.elf"
+    run(["avr-gcc", *AVR_FLAGS, "-DCORE_JOINTS=3", f"-DBENCH_CHECK_WHAT={what}", f"-I{include}",
+         f"-I{out}", str(ROOT / "bench/avr/check_bench.c"), *core, "-Wl,--gc-sections", "-lm", "-o", str(elf)],
+        f"building check_bench.c (MOVEs {kind})")
+    return _measure(cycles, elf)
+
+
 def run_group(ctx: dict) -> dict[str, Result]:
     from cbuild import load_motion
     out = ensure_build() / "checks"
@@ -166,4 +204,10 @@ def run_group(ctx: dict) -> dict[str, Result]:
             res["avr_append_j3_median"] = Result(
                 r["tick"]["median"], f"bench/avr/check_bench.c: {r['ticks']} host segments through via points, "
                 f"worst {r['tick']['worst']:,}; no tick runs in its yields here", detail=r)
+    for kind in ("onward", "reversing"):
+        r = move_cost(cycles, core, avr, kind)
+        res[f"avr_move_{kind}_j3_worst"] = Result(
+            r["tick"]["worst"], f"bench/avr/check_bench.c: the link run's {r['ticks']} {kind} MOVEs (bench/link.py "
+            f"move_rounds), median {r['tick']['median']:,} ({r['tick']['median'] / 16e3:.2f} ms at 16 MHz), worst "
+            f"{r['tick']['worst'] / 16e3:.2f} ms; {'none' if not r['refused'] else 'some'} refused", detail=r)
     return res

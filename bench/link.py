@@ -127,15 +127,36 @@ def _latency_run() -> dict:
     return lat
 
 
+def move_rounds(joints: int, rounds: int, lo, hi) -> list[dict]:
+    """The MOVE latency run's rounds (also bench/checks.py's AVR cycle count of the same MOVEs): a move from
+    rest between two poses 30-70 % of each joint's range (lo, hi: the limits), and one sent `frames` telemetry
+    frames (20 to 300 ms at 200 Hz) into it, alternately onward to half the move again beyond its goal and
+    back to its start, as poses (rad)."""
+    rng = np.random.default_rng(joints)
+    lo, hi = np.asarray(lo, float), np.asarray(hi, float)
+
+    def pose(f):
+        return lo + (hi - lo) * np.asarray(f)
+    out = []
+    for i in range(rounds):
+        a = rng.uniform(0.3, 0.45, joints)
+        b = rng.uniform(0.55, 0.7, joints)
+        start, goal = (a, b) if i % 2 == 0 else (b, a)
+        frames = int(rng.integers(4, 60))   # 20 to 300 ms at 200 Hz
+        onward = i % 4 < 2
+        beyond = goal + (goal - start) * 0.5 if onward else start
+        out.append({"start": pose(start), "goal": pose(goal), "frames": frames,
+                    "kind": "MOVE_onward" if onward else "MOVE_reversing", "then": pose(np.clip(beyond, 0.05, 0.95))})
+    return out
+
+
 def _move_latency_run(joints: int, rounds: int) -> dict[str, list[tuple[float, float]]]:
     """Board MOVEs with the harness's UART trace: from rest to a new pose, and while the arm moves
-    (`rounds` of them, alternately onward past the goal and back towards the start,
-    sent 20 to 300 ms into the move): by kind, (request to ACK, the board's work on it) in ms
+    (`rounds` of them, move_rounds): by kind, (request to ACK, the board's work on it) in ms
     (avrsim.trace_replies with split: the rest is the ACK waiting in the send path)."""
     from exo import avrsim
     from exo.link import Link, Nak
     trace = ensure_build() / f"move_trace_j{joints}.txt"
-    rng = np.random.default_rng(joints)
     kinds = []
     with avrsim.start(speed=0, seed=3, trace=trace, joints=joints) as board:
         with Link(board.port, heartbeat=HEARTBEAT) as lk:
@@ -143,32 +164,21 @@ def _move_latency_run(joints: int, rounds: int) -> dict[str, list[tuple[float, f
             lk.param_set("host_timeout_ms", HOST_TIMEOUT_MS)
             lk.param_set("telemetry_hz", min(TELEMETRY_HZ, lk.param_get("tick_hz")))
             lim = lk.info()["joints"]
-            lo = np.array([j["q_min"] for j in lim])
-            hi = np.array([j["q_max"] for j in lim])
-
-            def pose(f):
-                return lo + (hi - lo) * np.asarray(f)
-            for i in range(rounds):
-                a = rng.uniform(0.3, 0.45, joints)
-                b = rng.uniform(0.55, 0.7, joints)
-                start, goal = (a, b) if i % 2 == 0 else (b, a)
+            for r in move_rounds(joints, rounds, [j["q_min"] for j in lim], [j["q_max"] for j in lim]):
                 lk.wait_telemetry(lambda t: t["state"] == IDLE, WALL)
-                lk.move(pose(start))
+                lk.move(r["start"])
                 kinds.append("MOVE_rest")
                 lk.wait_telemetry(lambda t: t["state"] == IDLE, WALL * 2)
-                lk.move(pose(goal))
+                lk.move(r["goal"])
                 kinds.append("MOVE_rest")
                 lk.wait_telemetry(lambda t: t["state"] == MOVING, WALL)
-                frames = int(rng.integers(4, 60))   # 20 to 300 ms at 200 Hz
-                for _ in range(frames):
+                for _ in range(r["frames"]):
                     lk.next_telemetry(WALL)
-                onward = i % 4 < 2
-                beyond = goal + (goal - start) * 0.5 if onward else start
                 try:
-                    lk.move(pose(np.clip(beyond, 0.05, 0.95)))
+                    lk.move(r["then"])
                 except Nak:
                     pass
-                kinds.append("MOVE_onward" if onward else "MOVE_reversing")
+                kinds.append(r["kind"])
                 lk.wait_telemetry(lambda t: t["state"] in (IDLE, FAULT), WALL * 2)
         board.command("quit")
     moves = [(r[2], r[3]) for r in avrsim.trace_replies(trace, split=True) if r[0] == "MOVE"]

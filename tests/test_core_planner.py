@@ -3,7 +3,7 @@ import math
 
 import numpy as np
 import pytest
-from hypothesis import given, settings, strategies as st
+from hypothesis import assume, given, settings, strategies as st
 
 from cbuild import load_motion
 from refs import hermite5_ref, quintic_ref
@@ -615,3 +615,56 @@ def test_retarget_from_an_accelerating_state_finds_a_duration(m, t1, t2):
     qs = np.vstack([q1, q2, q3])
     assert_safe(p, qs)
     np.testing.assert_allclose(qs[-1], a, atol=Q_TOL)
+
+
+def _to_rest(q0, v0, a0, q1, t):
+    """board_move.c's to_rest in the same double operations."""
+    h, V, A = q1 - q0, v0 * t, a0 * t * t
+    return [q0, V, A / 2, 10 * h - 6 * V - 3 * A / 2, -15 * h + 8 * V + 3 * A / 2, 6 * h - 3 * V - A / 2]
+
+
+def _ladder_duration(p, q1):
+    """The shortest duration of a MOVE from the reference state: board_move.c's ladder of durations
+    0.75 t0 ... 3.8 t0, each tried with the exact whole-segment check of every joint and nothing else;
+    None where none passes (the board stops, then goes)."""
+    q0, v0, a0 = p.state()
+    f32 = lambda x: float(np.float32(x))   # noqa: E731  (the C's float literals)
+    shortest = f32(0.05)
+    t0 = max(max(1.875 * abs(q1[j] - q0[j]) / p.vmax[j] for j in range(N)), 0.0)
+    t0 = max(t0, shortest)
+    f = 0.75
+    for _ in range(5):
+        t = t0 * f
+        if t >= shortest and t * 1e6 >= TICK_US and t <= 600:
+            if all(p.lib.segment_check_joint(p.ffi.new("real_t[6]", _to_rest(q0[j], v0[j], a0[j], q1[j], t)), t,
+                                             p.qmin[j], p.qmax[j], p.vmax[j]) == ST_OK for j in range(N)):
+                return t
+        f *= 1.5
+    return None
+
+
+@settings(max_examples=40, deadline=None)
+@given(st.lists(st.floats(0.05, 0.95), min_size=2 * N, max_size=2 * N), st.floats(0.02, 0.98))
+def test_shortest_move_from_a_moving_state_takes_the_ladders_duration(m, fractions, into):
+    """A MOVE mid-motion takes the shortest duration of the ladder whose segment passes the exact check:
+    the cheap refusals the board makes on the way (a speed halfway surely over the maximum) skip only
+    durations the check refuses. Speeds 20 x the defaults keep the moves short."""
+    p = Planner(m)
+    for j in range(N):
+        p.lib.joint_cfg[j].v_max *= 20
+    p.vmax = p.vmax * 20
+    p.lib.planner_init(p.ffi.new("real_t[]", list((p.qmin + p.qmax) / 2)), TICK_US)
+    f = np.array(fractions)
+    a, b = p.qmin + f[:N] * (p.qmax - p.qmin), p.qmin + f[N:] * (p.qmax - p.qmin)
+    assert p.move(a, 0) == ST_OK
+    first = float(np.max(1.875 * np.abs(a - (p.qmin + p.qmax) / 2) / p.vmax))
+    p.step(max(1, int(into * first / DT)))
+    _, v0, a0 = p.state()
+    assume(p.lib.planner_mode() == RUNNING and (np.any(v0 != 0) or np.any(a0 != 0)))   # else the move from rest
+    expected = _ladder_duration(p, b)
+    assert p.move(b, 0) == ST_OK
+    qs, _ = p.run_until_idle()
+    assert_safe(p, qs)
+    np.testing.assert_allclose(qs[-1], b, atol=2e-6)   # within the mantissas' rounding (coefficients to 2^4 rad)
+    if expected is not None:   # one segment of that duration (else a stop, then a move from rest)
+        assert abs(len(qs) * DT - expected) <= 1.5 * DT, (len(qs) * DT, expected)

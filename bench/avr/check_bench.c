@@ -1,8 +1,12 @@
 /* The board's planning work in CPU cycles, one mark pair (GPIOR0 1/2, counted
  * by cycles.c) around each call: the whole-segment check of one joint's
- * quintic (segment_check_joint) on a set of moves, and planner_append of a
- * host segment (check, continuity, conversion). BENCH_CHECK_WHAT selects:
- * 1 the check alone, 2 appends. 0xFF on GPIOR0 ends the run. */
+ * quintic (segment_check_joint) on a set of moves, planner_append of a host
+ * segment (check, continuity, conversion), and planner_move_to of a shortest
+ * MOVE while the arm moves (the link run's set, move_cases.h, which
+ * bench/checks.py writes from bench/link.py's move_rounds: no tick runs in
+ * its yields here). BENCH_CHECK_WHAT selects: 1 the check alone, 2 appends,
+ * 3 MOVEs onward, 4 MOVEs reversing. GPIOR1 0xEE: a refusal. 0xFF on GPIOR0
+ * ends the run. */
 #include <avr/io.h>
 #include <stdint.h>
 #include "core_config.h"
@@ -17,6 +21,18 @@
 #endif
 
 static volatile real_t knob = 1.0f;   /* keeps the inputs out of the compiler's reach */
+
+#if BENCH_CHECK_WHAT == 3 || BENCH_CHECK_WHAT == 4
+#include "move_cases.h"
+#define CORE_TICK_US (1000000UL / CORE_TICK_HZ)
+
+/* A pose from fractions of each joint's range. */
+static void pose(const float f[CORE_JOINTS], real_t q[CORE_JOINTS])
+{
+    for (uint8_t j = 0; j < CORE_JOINTS; j++)
+        q[j] = joint_cfg[j].q_min + (joint_cfg[j].q_max - joint_cfg[j].q_min) * f[j];
+}
+#endif
 
 int main(void)
 {
@@ -37,6 +53,28 @@ int main(void)
         const uint8_t st = segment_check_joint(co, T, c->q_min, c->q_max, c->v_max);
         GPIOR0 = 2;
         GPIOR2 = st;
+    }
+#elif BENCH_CHECK_WHAT == 3 || BENCH_CHECK_WHAT == 4
+    static const uint8_t onward = BENCH_CHECK_WHAT == 3;
+    real_t q[CORE_JOINTS];
+    int32_t fq[CORE_JOINTS], fv[CORE_JOINTS];
+    uint8_t bad;
+    for (uint8_t i = 0; i < MOVE_CASES; i++) {
+        if (move_onward[i] != onward)
+            continue;
+        pose(move_start[i], q);
+        planner_init(q, CORE_TICK_US);
+        pose(move_goal[i], q);
+        if (planner_move_to(q, 0, &bad) != 0)
+            GPIOR1 = 0xEE;
+        for (uint8_t k = 0; k <= move_frames[i]; k++)   /* the MOVING frame, then `frames` more */
+            planner_step(CORE_TICK_US, fq, fv);
+        pose(move_then[i], q);
+        GPIOR0 = 1;
+        const uint8_t st = planner_move_to(q, 0, &bad);
+        GPIOR0 = 2;
+        if (st != 0)
+            GPIOR1 = 0xEE;
     }
 #else
     real_t q0[CORE_JOINTS];

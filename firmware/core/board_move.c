@@ -97,10 +97,11 @@ static uint8_t surely_too_fast(const real_t q0[], const real_t q1[], real_t t, c
 {
     for (uint8_t i = 0; i < CORE_JOINTS; i++) {
         const uint8_t j = (uint8_t)((*first + i) % CORE_JOINTS);
+        core_yield();
         const real_t h = q1[j] - q0[j], V = v0[j] * t, A = a0[j] * t * t;
-        const real_t mid = 1.875f * h - 0.4375f * V - 0.03125f * A;
-        const real_t size = REAL_ABS(q0[j]) + 32 * (REAL_ABS(h) + REAL_ABS(V) + REAL_ABS(A));
-        if (REAL_ABS(mid) > joint_cfg[j].v_max * t * 1.001f + size * 1e-6f) {
+        const real_t mid = REAL_ABS(1.875f * h - 0.4375f * V - 0.03125f * A);
+        const real_t lim = joint_cfg[j].v_max * t * 1.001f;
+        if (mid > lim && mid > lim + 1e-6f * (REAL_ABS(q0[j]) + 32 * (REAL_ABS(h) + REAL_ABS(V) + REAL_ABS(A)))) {
             *first = j;
             return 1;
         }
@@ -289,6 +290,7 @@ uint8_t planner_move_to(const real_t q[CORE_JOINTS], real_t duration, uint8_t *b
          * t0 / 1.875: no shorter move can work, a joint that travels D under
          * v_max takes at least D / v_max. */
         uint8_t slowest = 0;
+        core_yield();
         real_t t0 = rest_to_rest_time(r->q, q, &slowest);
         if (t0 < MIN_MOVE_TIME)
             t0 = MIN_MOVE_TIME;
