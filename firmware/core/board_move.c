@@ -84,29 +84,19 @@ static real_t rest_to_rest_time(const real_t q0[], const real_t q1[], uint8_t *s
     return t;
 }
 
-/* Whether the move from q0 (v0, a0) to q1 at rest in t seconds (to_rest)
- * surely exceeds a speed bound: its speed halfway, (1.875 h - 0.4375 V -
- * 0.03125 A) / t, beyond v_max by more than the whole-segment check's slack
- * and every rounding (the float one here, the mantissas' there, both below
- * 1e-6 of the coefficients' size). A point of the curve outside is inside its
- * hull, so the check refuses every move this refuses: a cheap way past the
- * durations that fail. Tests joint *first first; *first becomes the joint
- * that fails. */
-static uint8_t surely_too_fast(const real_t q0[], const real_t q1[], real_t t, const real_t v0[],
-                               const real_t a0[], uint8_t *first)
+/* Whether the move of joint j from q0 (v0, a0) to q1 at rest in t seconds
+ * (to_rest) surely exceeds its speed bound: its speed halfway, (1.875 h -
+ * 0.4375 V - 0.03125 A) / t, beyond v_max by more than the whole-segment
+ * check's slack and every rounding (the float one here, the mantissas'
+ * there, both below 1e-6 of the coefficients' size). A point of the curve
+ * outside is inside its hull, so the check refuses every move this refuses:
+ * a cheap way past the durations that fail. */
+static uint8_t surely_too_fast(real_t q0, real_t q1, real_t t, real_t v0, real_t a0, uint8_t j)
 {
-    for (uint8_t i = 0; i < CORE_JOINTS; i++) {
-        const uint8_t j = (uint8_t)((*first + i) % CORE_JOINTS);
-        core_yield();
-        const real_t h = q1[j] - q0[j], V = v0[j] * t, A = a0[j] * t * t;
-        const real_t mid = REAL_ABS(1.875f * h - 0.4375f * V - 0.03125f * A);
-        const real_t lim = joint_cfg[j].v_max * t * 1.001f;
-        if (mid > lim && mid > lim + 1e-6f * (REAL_ABS(q0[j]) + 32 * (REAL_ABS(h) + REAL_ABS(V) + REAL_ABS(A)))) {
-            *first = j;
-            return 1;
-        }
-    }
-    return 0;
+    const real_t h = q1 - q0, V = v0 * t, A = a0 * t * t;
+    const real_t mid = REAL_ABS(1.875f * h - 0.4375f * V - 0.03125f * A);
+    const real_t lim = joint_cfg[j].v_max * t * 1.001f;
+    return mid > lim && mid > lim + 1e-6f * (REAL_ABS(q0) + 32 * (REAL_ABS(h) + REAL_ABS(V) + REAL_ABS(A)));
 }
 
 /* A move from q0 (v0, a0) to q1 at rest in t seconds, built, converted (into
@@ -301,7 +291,10 @@ uint8_t planner_move_to(const real_t q[CORE_JOINTS], real_t duration, uint8_t *b
             const real_t t = t0 * f;
             if (t < MIN_MOVE_TIME)
                 continue;
-            if (trajectory_duration_ok(t, plan.tick_us) && surely_too_fast(r->q, q, t, v0, a0, &first)) {
+            /* the joint that failed last (the slowest at first) is the one to try */
+            core_yield();
+            if (trajectory_duration_ok(t, plan.tick_us) && surely_too_fast(r->q[first], q[first], t, v0[first],
+                                                                           a0[first], first)) {
                 st = ST_SPEED;
                 if (bad_joint)
                     *bad_joint = first;
