@@ -23,6 +23,7 @@
 #include <math.h>
 #include "segment_check.h"
 #include "fixed.h"
+#include "fixed_product.h"
 #include "real.h"
 #include "status.h"
 #include "yield.h"
@@ -169,10 +170,14 @@ static void speed_pieces(const int32_t m[6], real_t vt, int32_t b[5], bounds_t *
 {
     int32_t n[5];
     uint32_t x = 4;   /* sum |n| / 4 + 4 >= sum |n| / 4, below 2^31 */
-    for (uint8_t j = 0; j < 5; j++) {
-        n[j] = (int32_t)(j + 1) * m[j + 1];
+    /* (j + 1) m[j + 1] by shifts and adds (a product is a library call on the AVR) */
+    n[0] = m[1];
+    n[1] = (int32_t)((uint32_t)m[2] << 1);
+    n[2] = fx_times3(m[3]);
+    n[3] = (int32_t)((uint32_t)m[4] << 2);
+    n[4] = fx_times5(m[5]);
+    for (uint8_t j = 0; j < 5; j++)
         x += magnitude(n[j]) >> 2;
-    }
     /* x <= 2^L, the least such L (x >= 4) */
     const int8_t L = (int8_t)fx_bit_length(x - 1);
     int8_t t;
