@@ -64,3 +64,40 @@ def test_back_to_back_segments_all_answered_in_time(tmp_path):
     moves = [r for r in got if r[0] == "MOVE"]
     assert moves and all(r[1] == "ACK" for r in moves)
     assert moves[-1][2] <= MOVE_FROM_REST_WORST_MS, moves
+
+
+MOVE_IN_MOTION_WORK_MS = 7.5   # the board's work on a MOVE while moving, 3 joints, 200 Hz (issue 18: <= 10 ms ACK)
+
+
+def test_moves_while_moving_are_planned_in_time(tmp_path):
+    """Shortest MOVEs sent into a shortest move, onward past its goal and back to its start (the link
+    benchmark's first rounds, bench/link.py move_rounds): each ACKed, the board's work on it (the
+    request's last byte to core_rx's return, ticks run in its yields included) within
+    MOVE_IN_MOTION_WORK_MS of board time."""
+    import sys
+    sys.path.insert(0, str(Path(__file__).resolve().parent.parent / "bench"))
+    from link import move_rounds
+    trace = tmp_path / "trace.txt"
+    kinds = []
+    with avrsim.start(speed=0, seed=3, trace=trace) as board, Link(board.port, heartbeat=0.04) as lk:
+        lk.param_set("host_timeout_ms", 5000)
+        lk.param_set("telemetry_hz", 200)
+        lk.wait_telemetry(lambda t: t["state"] == IDLE, WALL)
+        lim = lk.info()["joints"]
+        for r in move_rounds(3, 8, [j["q_min"] for j in lim], [j["q_max"] for j in lim]):
+            lk.move(r["start"].tolist())
+            lk.wait_telemetry(lambda t: t["state"] == MOVING, WALL)
+            lk.wait_telemetry(lambda t: t["state"] == IDLE, WALL * 2)
+            lk.move(r["goal"].tolist())
+            lk.wait_telemetry(lambda t: t["state"] == MOVING, WALL)
+            for _ in range(r["frames"]):
+                lk.next_telemetry(WALL)
+            lk.move(r["then"].tolist())
+            kinds.append(r["kind"])
+            lk.wait_telemetry(lambda t: t["state"] == IDLE, WALL * 2)
+        board.command("quit")
+    moves = [r for r in avrsim.trace_replies(trace, split=True) if r[0] == "MOVE"]
+    assert len(moves) == 3 * len(kinds) and all(r[1] == "ACK" for r in moves), moves
+    in_motion = moves[2::3]
+    assert {"MOVE_onward", "MOVE_reversing"} <= set(kinds)
+    assert max(r[3] for r in in_motion) <= MOVE_IN_MOTION_WORK_MS, list(zip(kinds, in_motion))
