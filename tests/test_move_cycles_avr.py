@@ -18,7 +18,7 @@ import checks  # noqa: E402
 pytestmark = pytest.mark.avr
 # issue 18: request to ACK while moving <= 10 ms at 16 MHz, worst over the set; the ticks in the yields (one
 # or two at 200 Hz, 12,000 to 18,000 cycles each) and the link's own work come on top of the planning's
-BUDGET = 80_000   # cycles: 5 ms
+BUDGET = 64_000   # cycles: 4 ms
 
 
 @pytest.fixture(scope="module")
