@@ -5,7 +5,6 @@
 #include "plan.h"
 #include "board_stop.h"
 #include "fixed.h"
-#include <math.h>
 #include "joint_config.h"
 #include "real.h"
 #include "status.h"
@@ -127,13 +126,11 @@ static uint8_t try_move(const real_t q0[], const real_t q1[], real_t t, const re
     return ST_OK;
 }
 
-/* The state where the stop in slot s ends, at rest (what
- * trajectory_convert_joint gives for the end of a converted segment). */
+/* The state where the stop in slot s ends, at rest. */
 static void stop_end(const slot_t *s, joint_state_t *end)
 {
     for (uint8_t j = 0; j < CORE_JOINTS; j++) {
-        const int32_t *m = s->m[j];
-        end->q[j] = ldexp((real_t)(m[0] + m[1] + m[2] + m[3] + m[4] + m[5]), s->e[j] - 28);
+        end->q[j] = trajectory_end_position(s, j);
         end->v[j] = end->a[j] = 0;
     }
 }

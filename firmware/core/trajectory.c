@@ -66,7 +66,7 @@ void trajectory_convert_joint(slot_t *d, joint_state_t *end, const segment_t *s,
     /* the end state: q(1) = sum m (what the tick ends on), q'(1) = sum k m[k] / T,
      * q''(1) = sum k (k - 1) m[k] / T^2, in units of 2^(e - 28) */
     const int32_t *m = d->m[j];
-    end->q[j] = ldexp((real_t)(m[0] + m[1] + m[2] + m[3] + m[4] + m[5]), e - 28);
+    end->q[j] = trajectory_end_position(d, j);
     end->v[j] = end->a[j] = 0;
     if (!at_rest) {
         /* sum k m[k] is below 5 * 2^28; of sum k (k - 1) m[k] the first terms are
@@ -199,6 +199,12 @@ void trajectory_eval(const slot_t *s, uint8_t j, uint32_t t, int32_t *q, int32_t
     }
     *q = shifted(p, (int8_t)(s->e[j] - 4));
     *v = shifted(fx_mulhi(p1, s->vk), (int8_t)(s->vz + s->e[j]));
+}
+
+real_t trajectory_end_position(const slot_t *s, uint8_t j)
+{
+    const int32_t *m = s->m[j];
+    return ldexp((real_t)(m[0] + m[1] + m[2] + m[3] + m[4] + m[5]), s->e[j] - 28);
 }
 
 int32_t trajectory_end_q(const slot_t *s, uint8_t j)

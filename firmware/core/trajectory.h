@@ -78,6 +78,9 @@ int32_t trajectory_second_derivative(const slot_t *s, uint8_t j, uint16_t t);
 uint32_t trajectory_tau(const slot_t *s, uint32_t us);
 /* Position and velocity of joint j at t (tau * 2^32), fixed.h units. */
 void trajectory_eval(const slot_t *s, uint8_t j, uint32_t t, int32_t *q, int32_t *v);
+/* Joint j's position at the slot's end, q(1), in rad (the float the slow
+ * paths take as a converted segment's end). */
+real_t trajectory_end_position(const slot_t *s, uint8_t j);
 /* Joint j's position at the slot's end, q(1), fixed.h units. */
 int32_t trajectory_end_q(const slot_t *s, uint8_t j);
 
