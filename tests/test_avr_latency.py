@@ -25,6 +25,7 @@ WALL = 120.0
 ROUNDS = 8                  # two MOVEs from rest each, and one mid-move: onward and reversing in turn
 REST_WORST_MS = 5.0
 IN_MOTION_WORST_MS = 10.0
+IN_MOTION_WORK_MS = 7.5     # the board's share of it (ticks run in its yields included): the ladder's tries
 SEGMENT_MEDIAN_MS, SEGMENT_WORST_MS = 5.0, 10.0
 REACHES = [(-20, 30, 60), (10, 40, 80), (-30, 35, 45), (5, 45, 70)]   # deg: where the hand reaches to
 TICK_MS = 1.2               # the firmware's whole tick, worst (bench: about 18k cycles with 5 joints)
@@ -84,6 +85,7 @@ def test_move_latency_within_the_targets(tmp_path):
         v = [ms for k, ms, _ in got if k == kind]
         assert len(v) == ROUNDS // 2
         assert max(v) <= IN_MOTION_WORST_MS, (kind, sorted(v))
+        assert max(w for k, _, w in got if k == kind) <= IN_MOTION_WORK_MS, (kind, got)
 
 
 def test_five_joint_move_from_rest_waits_only_for_the_frame_on_the_wire(tmp_path):

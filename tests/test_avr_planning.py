@@ -4,7 +4,6 @@ its CPU cycle), so they hold however loaded the machine is; frames that arrive w
 checks a segment are not lost."""
 from __future__ import annotations
 
-from pathlib import Path
 
 import numpy as np
 import pytest

@@ -4,8 +4,8 @@
  * moving state, a smooth stop followed by a move from rest. */
 #include "plan.h"
 #include "board_stop.h"
+#include "fixed.h"
 #include "joint_config.h"
-#include "quintic.h"
 #include "real.h"
 #include "status.h"
 #include "yield.h"
@@ -13,6 +13,18 @@
 #define MIN_MOVE_TIME 0.05f    /* s: shortest move the board plans */
 #define REPLAN_LEAD_US 40000u  /* us: how far ahead a stop-then-go starts (stop_then_go) */
 #define REST_MOVE_ONE_PIECE_US 4000u   /* us: tick periods from which a move from rest is made in one piece */
+
+/* PLANNER_CONT_TOL_Q and _V in fixed.h units */
+#define FX_TOL_Q ((int32_t)(PLANNER_CONT_TOL_Q * FX_ONE))
+#define FX_TOL_V ((int32_t)(PLANNER_CONT_TOL_V * FX_ONE))
+
+/* Whether fixed.h values x and y are within tol (no overflow: both are
+ * references of an arm inside its limits and speeds). */
+static uint8_t near_fx(int32_t x, int32_t y, int32_t tol)
+{
+    const int32_t d = x - y;
+    return d <= tol && d >= -tol;
+}
 
 /* The quintic from (q0, v0, a0) to q1 at rest in t seconds: what
  * quintic_from_boundary gives with v1 = a1 = 0 (the same floats: the terms
@@ -80,6 +92,21 @@ static real_t rest_to_rest_time(const real_t q0[], const real_t q1[], uint8_t *s
     return t;
 }
 
+/* Whether the move of joint j from q0 (v0, a0) to q1 at rest in t seconds
+ * (to_rest) surely exceeds its speed bound: its speed halfway, (1.875 h -
+ * 0.4375 V - 0.03125 A) / t, beyond v_max by more than the whole-segment
+ * check's slack and every rounding (the float one here, the mantissas'
+ * there, both below 1e-6 of the coefficients' size). A point of the curve
+ * outside is inside its hull, so the check refuses every move this refuses:
+ * a cheap way past the durations that fail. */
+static uint8_t surely_too_fast(real_t q0, real_t q1, real_t t, real_t v0, real_t a0, uint8_t j)
+{
+    const real_t h = q1 - q0, V = v0 * t, A = a0 * t * t;
+    const real_t mid = REAL_ABS(1.875f * h - 0.4375f * V - 0.03125f * A);
+    const real_t lim = joint_cfg[j].v_max * t * 1.001f;
+    return mid > lim && mid > lim + 1e-6f * (REAL_ABS(q0) + 32 * (REAL_ABS(h) + REAL_ABS(V) + REAL_ABS(A)));
+}
+
 /* A move from q0 (v0, a0) to q1 at rest in t seconds, built, converted (into
  * d, end) and checked joint by joint, starting with joint *first, the one
  * that failed the last try: a failing try costs one joint. Due ticks run
@@ -108,14 +135,25 @@ static uint8_t try_move(const real_t q0[], const real_t q1[], real_t t, const re
     return ST_OK;
 }
 
+/* The state where the stop in slot s ends, at rest. */
+static void stop_end(const slot_t *s, joint_state_t *end)
+{
+    for (uint8_t j = 0; j < CORE_JOINTS; j++) {
+        end->q[j] = trajectory_end_position(s, j);
+        end->v[j] = end->a[j] = 0;
+    }
+}
+
 /* A new target no single quintic reaches within the speed limits from the
  * current (moving, accelerating) state: stop smoothly, then minimum jerk from
- * rest. Building and converting both take milliseconds of the CPU, so due
- * ticks run meanwhile and the plan goes on: the stop starts where the plan
- * will be REPLAN_LEAD_US from now (the segment running then ends there, what
- * follows is dropped), or twice that where no stop fits (at the peak of a
- * move at full speed, still accelerating). Refused (BAD_STATE) if the plan
- * reached that point or changed course first. Both checks are analytic. */
+ * rest. Building and converting take time of the CPU, so due ticks run
+ * meanwhile and the plan goes on: the stop starts where the plan will be
+ * REPLAN_LEAD_US from now (the segment running then ends there, what follows
+ * is dropped), or twice that where no stop fits (at the peak of a move at
+ * full speed, still accelerating). Refused (BAD_STATE) if the plan reached
+ * that point or changed course first. The stop is built in integers from the
+ * queued slot (board_stop_at), in float where that finds none (or the
+ * preparation is stale); both checks are analytic. */
 static uint8_t stop_then_go(const real_t q[CORE_JOINTS])
 {
     uint8_t k, fits, st = ST_OK;
@@ -134,14 +172,20 @@ static uint8_t stop_then_go(const real_t q[CORE_JOINTS])
         }
         if (us > plan.queue[k].dur_us)
             us = plan.queue[k].dur_us;   /* the plan ends sooner: from its end */
-        trajectory_state(&plan.queue[k], us, q0, v0, a0);
-        fits = board_stop_build(q0, v0, a0);
+        fits = board_stop_at(&plan.queue[k], us, &d[0]);
+        if (fits) {
+            stop_end(&d[0], &end);
+        } else {
+            trajectory_state(&plan.queue[k], us, q0, v0, a0);
+            fits = board_stop_build(q0, v0, a0);
+            if (fits)
+                trajectory_convert(&d[0], &end, &plan.scratch, 1, 1);
+        }
         lead *= 2;
     } while (!fits && lead <= 2 * REPLAN_LEAD_US);
     if (!fits)
         st = ST_SPEED;
     else {
-        trajectory_convert(&d[0], &end, &plan.scratch, 1, 1);
         uint8_t slowest = 0;
         real_t t = rest_to_rest_time(end.q, q, &slowest);
         if (t < MIN_MOVE_TIME)
@@ -242,6 +286,7 @@ uint8_t planner_move_to(const real_t q[CORE_JOINTS], real_t duration, uint8_t *b
          * t0 / 1.875: no shorter move can work, a joint that travels D under
          * v_max takes at least D / v_max. */
         uint8_t slowest = 0;
+        core_yield();
         real_t t0 = rest_to_rest_time(r->q, q, &slowest);
         if (t0 < MIN_MOVE_TIME)
             t0 = MIN_MOVE_TIME;
@@ -252,8 +297,17 @@ uint8_t planner_move_to(const real_t q[CORE_JOINTS], real_t duration, uint8_t *b
             const real_t t = t0 * f;
             if (t < MIN_MOVE_TIME)
                 continue;
-            st = try_move(r->q, q, t, v0, a0, &d, &end, &first, bad_joint);
-            converted = 1;
+            /* the joint that failed last (the slowest at first) is the one to try */
+            core_yield();
+            if (trajectory_duration_ok(t, plan.tick_us) && surely_too_fast(r->q[first], q[first], t, v0[first],
+                                                                           a0[first], first)) {
+                st = ST_SPEED;
+                if (bad_joint)
+                    *bad_joint = first;
+            } else {
+                st = try_move(r->q, q, t, v0, a0, &d, &end, &first, bad_joint);
+                converted = 1;
+            }
             if (f >= 1.0f && !seen_t0) {
                 seen_t0 = 1;
                 at_t0 = st;
@@ -282,12 +336,13 @@ uint8_t planner_move_to(const real_t q[CORE_JOINTS], real_t duration, uint8_t *b
     if (late_us) {
         if (late_us >= d.dur_us)
             return ST_BAD_STATE;
-        r = plan_ref();   /* where the ticks run meanwhile took the reference */
-        const real_t tau = (real_t)late_us / (plan.scratch.duration * 1e6f);
+        /* the new segment there, as the tick will evaluate it, against the
+         * reference the ticks run meanwhile left (both fixed.h) */
+        const uint32_t tau = trajectory_tau(&d, late_us);
         for (uint8_t j = 0; j < CORE_JOINTS; j++) {
-            real_t qn, vn;
-            quintic_eval(plan.scratch.c[j], plan.scratch.duration, tau, &qn, &vn, 0);
-            if (!plan_near(qn, r->q[j], PLANNER_CONT_TOL_Q) || !plan_near(vn, r->v[j], PLANNER_CONT_TOL_V))
+            int32_t qn, vn;
+            trajectory_eval(&d, j, tau, &qn, &vn);
+            if (!near_fx(qn, plan.fx_q[j], FX_TOL_Q) || !near_fx(vn, plan.fx_v[j], FX_TOL_V))
                 return duration <= 0 ? stop_then_go(q) : ST_BAD_STATE;
         }
     }

@@ -66,7 +66,7 @@ void trajectory_convert_joint(slot_t *d, joint_state_t *end, const segment_t *s,
     /* the end state: q(1) = sum m (what the tick ends on), q'(1) = sum k m[k] / T,
      * q''(1) = sum k (k - 1) m[k] / T^2, in units of 2^(e - 28) */
     const int32_t *m = d->m[j];
-    end->q[j] = ldexp((real_t)(m[0] + m[1] + m[2] + m[3] + m[4] + m[5]), e - 28);
+    end->q[j] = trajectory_end_position(d, j);
     end->v[j] = end->a[j] = 0;
     if (!at_rest) {
         /* sum k m[k] is below 5 * 2^28; of sum k (k - 1) m[k] the first terms are
@@ -145,6 +145,33 @@ void trajectory_state(const slot_t *s, uint32_t us, real_t q[], real_t v[], real
     }
 }
 
+/* Horner on k (k - 1) m[k] / 8 at t (tau * 2^32), with 16 bits of tau or
+ * all 32 (full) */
+static inline __attribute__((always_inline)) int32_t second_derivative(const slot_t *s, uint8_t j, uint32_t t,
+                                                                       uint8_t full)
+{
+    const int32_t *m = s->m[j];
+    const uint16_t t16 = (uint16_t)(t >> 16);
+    int32_t p = fx_times5(m[5]) >> 1;
+    p = (full ? fx_times(p, t) : fx_times_16(p, t16)) + (fx_times3(m[4]) >> 1);
+    p = (full ? fx_times(p, t) : fx_times_16(p, t16)) + (fx_times3(m[3]) >> 2);
+    return (full ? fx_times(p, t) : fx_times_16(p, t16)) + (m[2] >> 2);
+}
+
+int32_t trajectory_second_derivative(const slot_t *s, uint8_t j, uint16_t t)
+{
+    return second_derivative(s, j, (uint32_t)t << 16, 0);
+}
+
+void trajectory_accel(const slot_t *s, uint32_t us, real_t a[])
+{
+    /* d^2q/dt^2 = 8 d2 2^(e - 28) / T^2 rad/s^2 */
+    const uint32_t t = us < s->dur_us ? trajectory_tau(s, us) : 0xFFFFFFFFUL;
+    const real_t rate = s->inv_us * 1e6f, rate2 = rate * rate;
+    for (uint8_t j = 0; j < CORE_JOINTS; j++)
+        a[j] = ldexp((real_t)second_derivative(s, j, t, 1), s->e[j] - 25) * rate2;
+}
+
 uint32_t trajectory_tau(const slot_t *s, uint32_t us)
 {
     /* tau * 2^32 = us * 2^32 / dur_us (us < dur_us, so < 2^32) */
@@ -172,6 +199,12 @@ void trajectory_eval(const slot_t *s, uint8_t j, uint32_t t, int32_t *q, int32_t
     }
     *q = shifted(p, (int8_t)(s->e[j] - 4));
     *v = shifted(fx_mulhi(p1, s->vk), (int8_t)(s->vz + s->e[j]));
+}
+
+real_t trajectory_end_position(const slot_t *s, uint8_t j)
+{
+    const int32_t *m = s->m[j];
+    return ldexp((real_t)(m[0] + m[1] + m[2] + m[3] + m[4] + m[5]), s->e[j] - 28);
 }
 
 int32_t trajectory_end_q(const slot_t *s, uint8_t j)
