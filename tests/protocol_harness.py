@@ -85,6 +85,25 @@ class Board:
         assert replies[0]["req_seq"] == seq
         return replies[0]
 
+    def request_ticking(self, name: str, ticks: int = 1, every: int = 1, **fields) -> P.Message:
+        """A request during whose work `ticks` ticks run at every `every`-th of the
+        core's yield points (a slow board with due ticks); the host sends
+        nothing meanwhile (no heartbeat)."""
+        beat, self.heartbeat_us = self.heartbeat_us, None
+        calls = [0]
+
+        def maybe_tick() -> None:
+            calls[0] += 1
+            if calls[0] % every == 0:
+                self.tick(ticks)
+        cb = self.ffi.callback("void(void)", maybe_tick)
+        self.lib.core_set_yield(cb)
+        try:
+            return self.request(name, **fields)
+        finally:
+            self.lib.core_set_yield(self.ffi.NULL)
+            self.heartbeat_us = beat
+
     def hello(self) -> P.Message:
         info = self.request("HELLO")
         for _ in range(50):

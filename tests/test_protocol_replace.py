@@ -192,21 +192,6 @@ def test_bad_numbers_are_refused_first(ready):
     expect_nak(b, "REPLACE", "BAD_DURATION", t_us=b.s.now_us + 11_000_000, **mj_segment(q, q, 1.0))
 
 
-def request_yielding(b: Board, n: int, name: str, **fields) -> P.Message:
-    """A request during which n ticks run at each of the core's yield points
-    (a slow board); the host sends nothing meanwhile (no heartbeat)."""
-    beat, b.heartbeat_us = b.heartbeat_us, None
-    def ticks() -> None:
-        b.tick(n)
-    cb = b.ffi.callback("void(void)", ticks)
-    b.lib.core_set_yield(cb)
-    try:
-        return b.request(name, **fields)
-    finally:
-        b.lib.core_set_yield(b.ffi.NULL)
-        b.heartbeat_us = beat
-
-
 def test_ticks_during_the_check_keep_the_instant(ready):
     """Due ticks run while the replacement is checked (the yield rule): the plan
     goes on meanwhile, the instant stays where the host put it."""
@@ -217,7 +202,7 @@ def test_ticks_during_the_check_keep_the_instant(ready):
     at = b.s.now_us + 60 * b.period
     new = replan(seg, t0, at, q0 + [0.01, 0.0, 0.0], 2.0)
     before = b.s.now_us
-    assert request_yielding(b, 2, "REPLACE", t_us=at, **new).name == "ACK"
+    assert b.request_ticking("REPLACE", 2, t_us=at, **new).name == "ACK"
     assert b.s.now_us - before >= 4 * b.period      # ticks did run inside the request
     for t, q in run(b, 500):
         ref = plan_state(seg, (t - t0) * 1e-6)[0] if t <= at else plan_state(new, (t - at) * 1e-6)[0]
@@ -231,7 +216,7 @@ def test_instant_passed_during_the_check_is_too_late(ready):
     b.tick(80)
     at = b.s.now_us + 3 * b.period
     new = replan(seg, t0, at, q0, 2.0)
-    r = request_yielding(b, 2, "REPLACE", t_us=at, **new)   # more ticks than the 3 periods of lead
+    r = b.request_ticking("REPLACE", 2, t_us=at, **new)   # more ticks than the 3 periods of lead
     assert r.name == "NAK" and r["status"] == ST["TOO_LATE"]
     assert b.lib.planner_depth() == 1 and b.s.state == MOVING
     for t, q in run(b, 20):

@@ -1,10 +1,13 @@
-"""The board's smooth stops in CPU cycles on the real core built for the
+"""The board's own plans in CPU cycles on the real core built for the
 ATmega2560, counted by simavr (bench/avr/tick_bench.c through
-bench/avr_tick.py, the figures `make bench` reports): a stop mid-move (a
-STOP, or a fault's stop inside the tick), what the stop adds to the tick
-where a host stream runs dry, and the longest stretch between the core's
-yields while a MOVE, the SEGMENTs and a REPLACE are checked at the fastest
-tick rate. Simulated cycles, not wall time."""
+bench/avr_tick.py, bench/avr/check_bench.c through bench/checks.py: the
+figures `make bench` reports): a stop mid-move (a STOP, or a fault's stop
+inside the tick), what the stop adds to the tick where a host stream runs
+dry, the longest stretch between the core's yields while a MOVE, the
+SEGMENTs and a REPLACE are checked at the fastest tick rate, and a MOVE
+while the arm moves (onward past its goal and back to its start, the link
+run's set, bench/link.py move_rounds: the board's own work, without the
+ticks that run in its yields). Simulated cycles, not wall time."""
 import sys
 from pathlib import Path
 
@@ -13,10 +16,14 @@ import pytest
 ROOT = Path(__file__).resolve().parent.parent
 sys.path.insert(0, str(ROOT / "bench"))
 import avr_tick  # noqa: E402
+import checks  # noqa: E402
 
 pytestmark = pytest.mark.avr
 TARGET = {3: 8000, 5: 12000}   # issue 18: a smooth stop built, any path
 ONE_FAST_PERIOD = 16000        # cycles: one period of a 1 kHz tick at 16 MHz
+# issue 18: request to ACK while moving <= 10 ms at 16 MHz, worst over the set; the ticks in the yields (one
+# or two at 200 Hz, 12,000 to 18,000 cycles each) and the link's own work come on top of the planning's
+MOVE_IN_MOTION_BUDGET = 64_000   # cycles: 4 ms
 
 
 @pytest.fixture(scope="module")
@@ -53,3 +60,11 @@ def test_checks_yield_within_a_fast_tick_period_at_the_fastest_tick(bench, joint
     assert r.value is not None, r.method
     assert f"tick at {avr_tick._tick_hz(joints, 'CORE_TICK_HZ_MAX')} Hz" in r.method
     assert r.value < ONE_FAST_PERIOD, r.method
+
+
+@pytest.mark.parametrize("kind", ["onward", "reversing"])
+def test_a_move_while_moving_is_planned_within_its_cycle_budget(bench, kind):
+    cycles, core, out = bench
+    r = checks.move_cost(cycles, core, out, kind)
+    assert r["ticks"] == 20 and not r["refused"] and not r["faulted"], r
+    assert r["tick"]["worst"] <= MOVE_IN_MOTION_BUDGET, r

@@ -27,25 +27,6 @@ def board(m, telemetry_hz: int) -> Board:
     return b
 
 
-def request_ticking(b: Board, every: int, name: str, **fields):
-    """A request during whose work a tick runs at every `every`-th yield (a due
-    tick on a slow board); the host sends nothing meanwhile."""
-    beat, b.heartbeat_us = b.heartbeat_us, None
-    calls = [0]
-
-    def maybe_tick() -> None:
-        calls[0] += 1
-        if calls[0] % every == 0:
-            b.tick()
-    cb = b.ffi.callback("void(void)", maybe_tick)
-    b.lib.core_set_yield(cb)
-    try:
-        return b.request(name, **fields)
-    finally:
-        b.lib.core_set_yield(b.ffi.NULL)
-        b.heartbeat_us = beat
-
-
 def moving_requests(b: Board, rounds: int, every: int) -> list[tuple[int, int, int, int]]:
     """While the arm moves, MOVEs to new targets whose builds run ticks in their
     yields: for each, (first inbox index of the request's output, index of its
@@ -59,7 +40,7 @@ def moving_requests(b: Board, rounds: int, every: int) -> list[tuple[int, int, i
     for i in range(rounds):
         assert b.s.state == MOVING
         start, ticks = len(b.inbox), b.s.ticks
-        r = request_ticking(b, every, "MOVE", duration=0.0, q=list(targets[(i + 1) % 2]))
+        r = b.request_ticking("MOVE", every=every, duration=0.0, q=list(targets[(i + 1) % 2]))
         assert r.name == "ACK"
         k = next(i for i in range(start, len(b.inbox)) if b.inbox[i] is r)
         out.append((start, k, b.s.now_us, b.s.ticks - ticks))
