@@ -368,11 +368,13 @@ uint8_t board_stop_at(const slot_t *s, uint32_t us, slot_t *d)
     const uint32_t r2 = ratio_squared(s);
     stop_joint_t o[CORE_JOINTS];
     for (uint8_t j = 0; j < CORE_JOINTS; j++) {
+        core_yield();   /* a MOVE's stop-then-go: due ticks run between joints */
         int32_t q, v;
         trajectory_eval(s, j, t, &q, &v);
         if (!stop_joint(&o[j], q, v, trajectory_second_derivative(s, j, (uint16_t)(t >> 16)), s->e[j], s->vz, r2))
             return 0;
     }
+    core_yield();
     return stop_fit(o, d);
 }
 

@@ -17,7 +17,8 @@ uint8_t board_stop_build(const real_t q0[], const real_t v0[], const real_t a0[]
  * end where us is its duration or more), built into d (not s) as a stop
  * slot, ending at rest. 0 when none fits or the preparation is stale
  * (planner_prepare); then board_stop_build is the way. For a plan that
- * stops ahead (a MOVE's stop-then-go). */
+ * stops ahead (a MOVE's stop-then-go); due ticks run between joints where
+ * the caller allows it. */
 uint8_t board_stop_at(const slot_t *s, uint32_t us, slot_t *d);
 
 /* The queue ran dry while moving (a stream that fell behind): stop smoothly
