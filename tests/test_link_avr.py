@@ -109,15 +109,16 @@ def test_frames_sent_faster_than_handled_are_counted_once(board, mix, lead):
         rep.got.clear()                               # seqs repeat across the cases
     before = lk.stats()
     # MOVEs take the board longer to plan than their 25 bytes take on the line:
-    # sent back to back they pile up until the ring is full
+    # sent back to back they pile up until the ring is full (mixed: every third
+    # frame a GET_STATS or a SEGMENT in turn, the rest MOVEs)
     n = 60
     seqs = range(4000, 4000 + n)
     frames = []
     for k, s in enumerate(seqs):
         q = list(map(float, q0 + 0.04 * (-1) ** k))
-        if mix == "mixed" and k % 3 == 1:
+        if mix == "mixed" and k % 3 == 1 and k % 2 == 0:
             frames.append(P.encode("GET_STATS", seq=s))
-        elif mix == "mixed" and k % 3 == 2:
+        elif mix == "mixed" and k % 3 == 1:
             frames.append(P.encode("SEGMENT", seq=s, n_joints=3, duration=1.0, c=[[x, 0, 0, 0, 0, 0] for x in q]))
         else:
             frames.append(P.encode("MOVE", seq=s, n_joints=3, duration=0.0, q=q))

@@ -1,9 +1,7 @@
-"""Telemetry and replies on one line, through the whole C core: ticks that run
-in the yields of a request's work owe their telemetry frame instead of queueing
-it ahead of the reply, so the reply goes out first and every frame after it
-shows a tick that ran after it. Owed frames go out one a tick afterwards: at the
-default rates (telemetry every other tick) none is lost; where every tick is
-due, the owed ones are skipped, never sent late out of order."""
+"""Telemetry and replies on one line, through the whole C core: a tick that runs
+in the yields of a request's work makes its telemetry frame but holds it until
+the reply is queued, so the reply goes out first; the held frames follow it, in
+the order of their ticks, and none is lost (up to the three a request holds)."""
 import numpy as np
 import pytest
 
@@ -55,40 +53,46 @@ def telemetry(b: Board, since: int = 0) -> list:
 @pytest.mark.parametrize("telemetry_hz", [100, 200])
 def test_replies_go_before_telemetry_of_ticks_run_during_their_work(m, telemetry_hz):
     b = board(m, telemetry_hz)
+    held = 0
     for start, k, now, inside in moving_requests(b, 6, 3):
         assert inside > 0
-        during = b.inbox[start:k]
-        assert not [x for x in during if x.name == "TELEMETRY"], "a frame went ahead of the reply"
-        after = telemetry(b, k + 1)
-        assert after and after[0]["t_us"] > now, "the first frame after the reply shows a tick before it"
+        after = b.inbox[k + 1:]
+        during = [x for x in b.inbox[start:k] if x.name == "TELEMETRY"]
+        assert not during, "a frame went ahead of the reply"
+        made = [x for x in after if x.name == "TELEMETRY" and x["t_us"] <= now]
+        # the frames of the ticks run in the work come right after the reply, in order
+        assert [x.name for x in after[:len(made)]] == ["TELEMETRY"] * len(made)
+        held += len(made)
+    assert held > 0                           # some ticks in the work were due
 
 
-def test_owed_frames_are_sent_later_at_the_default_rates(m):
-    """Telemetry at 100 Hz on a 200 Hz tick: one frame per two ticks over the run,
-    with ticks in every request's work, and the stamps strictly increasing."""
-    b = board(m, 100)
-    t0 = len(b.inbox)
-    ticks0 = b.s.ticks
-    inside = [r[3] for r in moving_requests(b, 8, 8)]
-    assert 0 < max(inside) <= 3             # at most two frames owed at a time
-    b.tick(4)                               # owed frames catch up, one a tick
+@pytest.mark.parametrize("telemetry_hz", [100, 200])
+def test_no_frame_is_lost_and_stamps_follow_the_ticks(m, telemetry_hz):
+    """Every due tick's frame is sent once, in the order of the ticks, with ticks in
+    every request's work; at telemetry_hz = tick_hz that is every tick."""
+    b = board(m, telemetry_hz)
+    t0, ticks0 = len(b.inbox), b.s.ticks
+    inside = [r[3] for r in moving_requests(b, 8, 5)]
+    assert 0 < max(inside) and max(inside) * telemetry_hz <= 3 * b.lib.settings.tick_hz   # at most 3 due
     frames = telemetry(b, t0)
     ticks = b.s.ticks - ticks0
-    assert abs(len(frames) - ticks / 2) <= 1, (len(frames), ticks)
+    every = 200 // telemetry_hz
+    assert abs(len(frames) - ticks / every) <= 1, (len(frames), ticks)
     stamps = np.array([x["t_us"] for x in frames])
-    assert np.all(np.diff(stamps) > 0)
+    assert np.all(np.diff(stamps) == every * b.period), np.diff(stamps)
+    seqs = np.array([x.seq for x in b.inbox[t0:]])
+    assert np.all(np.diff(seqs) == 1)         # seq follows the wire: no gap, no reorder
 
 
-def test_where_every_tick_is_due_the_owed_frames_are_skipped(m):
-    """Telemetry at the tick rate: no tick is free to catch up, so a frame owed
-    is skipped, not sent twice or out of order; frames of ticks outside the
-    requests' work all go out."""
+def test_a_fourth_frame_held_in_one_request_is_dropped_and_counted(m):
+    """Four due ticks in one request's work at telemetry_hz = tick_hz: three are held
+    and sent, the fourth is dropped with its seq skipped (the host sees the gap) and
+    counted in STATS tx_dropped."""
     b = board(m, 200)
+    dropped0 = b.request("GET_STATS")["tx_dropped"]
     t0 = len(b.inbox)
-    ticks0 = b.s.ticks
-    inside = sum(r[3] for r in moving_requests(b, 8, 3))
-    frames = telemetry(b, t0)
-    ticks = b.s.ticks - ticks0
-    stamps = np.array([x["t_us"] for x in frames])
-    assert np.all(np.diff(stamps) > 0)
-    assert len(frames) == ticks - inside, (len(frames), ticks, inside)
+    inside = [r[3] for r in moving_requests(b, 1, 3)]
+    assert inside == [4]
+    seqs = np.array([x.seq for x in b.inbox[t0:]])
+    assert sorted(np.diff(seqs))[-1] == 2 and np.sum(np.diff(seqs) == 2) == 1
+    assert b.request("GET_STATS")["tx_dropped"] == dropped0 + 1

@@ -22,7 +22,7 @@
 
 static avg_filter_t enc_filter[CORE_JOINTS];
 static uint16_t telemetry_acc;    /* telemetry_hz accumulated per tick; a frame each tick_hz */
-static uint8_t in_request;        /* core_rx runs: ticks in its yields make no telemetry frame */
+static uint8_t in_request;        /* core_rx runs: ticks in its yields hold their telemetry */
 
 uint32_t core_tick_period_us(void)
 {
@@ -48,6 +48,7 @@ void core_init(uint32_t now_us, uint8_t reset_cause)
     planner_init(zero, core_tick_period_us());
     telemetry_acc = 0;
     in_request = 0;
+    report_init();
     comms_init();
     commands_init();
     txbuf_init();
@@ -146,18 +147,16 @@ void core_tick(uint32_t now_us, const core_inputs_t *in, core_outputs_t *out)
     drive(out);
 
     /* A frame falls due every tick_hz / telemetry_hz ticks. One due while the
-     * board works on a request (a tick run in its yields) is owed instead:
-     * the reply does not wait behind it, and every frame sent after a reply
-     * shows a tick that ran after it. Owed frames go out one a tick
-     * afterwards; beyond two owed, one is skipped (where telemetry_hz is
-     * close to tick_hz no tick is free to catch up). */
+     * board works on a request (a tick run in its yields) is held and queued
+     * after the reply: the reply does not wait behind it. */
     if (settings.telemetry_hz) {
         telemetry_acc += settings.telemetry_hz;
-        if (telemetry_acc > 2 * settings.tick_hz)
+        if (telemetry_acc >= settings.tick_hz) {
             telemetry_acc -= settings.tick_hz;
-        if (telemetry_acc >= settings.tick_hz && !in_request) {
-            telemetry_acc -= settings.tick_hz;
-            report_telemetry();
+            if (in_request)
+                report_telemetry_held();
+            else
+                report_telemetry();
         }
     }
 }
@@ -179,6 +178,7 @@ void core_rx(const uint8_t *data, size_t len, uint32_t now_us)
     planner_prepare();
     yield_allow(-1);
     in_request = 0;
+    report_release_held();
 }
 
 void core_rx_discard(void)

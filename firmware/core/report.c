@@ -206,12 +206,41 @@ void report_param(uint16_t seq, uint8_t id, uint8_t joint, real_t v)
     }
 }
 
+#define TELEMETRY_LEN (PROTO_FIX_TELEMETRY + PROTO_PJ_TELEMETRY * CORE_JOINTS)
+
+static uint8_t held[REPORT_HELD_FRAMES][TELEMETRY_LEN];   /* payloads, sealed when released */
+static uint8_t held_count;
+
+void report_init(void)
+{
+    held_count = 0;
+}
+
 void report_telemetry(void)
 {
-    uint16_t n = PROTO_FIX_TELEMETRY + PROTO_PJ_TELEMETRY * CORE_JOINTS;
-    uint8_t *p = txbuf_begin(n, TELEMETRY_KEEP_FREE);
+    uint8_t *p = txbuf_begin(TELEMETRY_LEN, TELEMETRY_KEEP_FREE);
     if (p) {
         report_pack_telemetry(p);
-        txbuf_commit(MSG_TELEMETRY, n);
+        txbuf_commit(MSG_TELEMETRY, TELEMETRY_LEN);
     }
+}
+
+void report_telemetry_held(void)
+{
+    if (held_count < REPORT_HELD_FRAMES)
+        report_pack_telemetry(held[held_count++]);
+    else
+        txbuf_skip();
+}
+
+void report_release_held(void)
+{
+    for (uint8_t i = 0; i < held_count; i++) {
+        uint8_t *p = txbuf_begin(TELEMETRY_LEN, TELEMETRY_KEEP_FREE);
+        if (p) {
+            memcpy(p, held[i], TELEMETRY_LEN);
+            txbuf_commit(MSG_TELEMETRY, TELEMETRY_LEN);
+        }
+    }
+    held_count = 0;
 }

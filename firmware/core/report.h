@@ -41,6 +41,14 @@ void report_event(uint8_t kind, uint16_t detail);
 /* One telemetry frame from core_state (dropped when the buffer lacks room
  * for it and one reply). */
 void report_telemetry(void);
+/* While the board works on a request (a tick run in its yields): the frame
+ * is packed now, from this tick, and held; report_release_held queues the
+ * held frames after the reply. Beyond REPORT_HELD_FRAMES one is dropped
+ * (its seq skipped, counted in tx_dropped). report_init forgets them. */
+#define REPORT_HELD_FRAMES 3
+void report_telemetry_held(void);
+void report_release_held(void);
+void report_init(void);
 /* TELEMETRY's payload at p (PROTO_FIX_TELEMETRY + PROTO_PJ_TELEMETRY *
  * CORE_JOINTS bytes): wire codes from the tick's integers. */
 void report_pack_telemetry(uint8_t *p);

@@ -43,8 +43,7 @@ uint8_t *txbuf_begin(uint16_t payload_len, uint16_t keep_free)
      * keep_free <= TXBUF_SIZE once the first test passed */
     const uint16_t wire = FRAME_WIRE_LEN(payload_len), room = (uint16_t)(TXBUF_SIZE - (tx_tail - tx_head));
     if (payload_len > PROTO_MAX_PAYLOAD || wire > room || keep_free > room - wire) {
-        tx_dropped++;
-        tx_seq++;
+        txbuf_skip();
         return 0;
     }
     if (wire + keep_free > TXBUF_SIZE - tx_tail) {
@@ -55,6 +54,12 @@ uint8_t *txbuf_begin(uint16_t payload_len, uint16_t keep_free)
     }
     tx_open = tx_tail;
     return tx + tx_open + FRAME_PAYLOAD_AT;
+}
+
+void txbuf_skip(void)
+{
+    tx_dropped++;
+    tx_seq++;
 }
 
 void txbuf_commit(uint8_t type, uint16_t payload_len)

@@ -13,6 +13,8 @@ void txbuf_init(void);
  * returns where to pack the payload, or 0 when it does not fit (counted as
  * dropped, its seq skipped so the host sees the gap). */
 uint8_t *txbuf_begin(uint16_t payload_len, uint16_t keep_free);
+/* A frame dropped before it was begun: counted, its seq skipped. */
+void txbuf_skip(void);
 /* Seal the frame begun last. */
 void txbuf_commit(uint8_t type, uint16_t payload_len);
 /* Copy up to max queued bytes into buf; returns the count. */
