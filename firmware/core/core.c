@@ -147,13 +147,14 @@ void core_tick(uint32_t now_us, const core_inputs_t *in, core_outputs_t *out)
     drive(out);
 
     /* A frame falls due every tick_hz / telemetry_hz ticks. One due while the
-     * board works on a request (a tick run in its yields) is held and queued
-     * after the reply: the reply does not wait behind it. */
+     * board works on a request (a tick run in its yields) is held and sent
+     * after the reply (core_tx): the reply does not wait behind it; frames
+     * due while some are held are held too, so they keep their order. */
     if (settings.telemetry_hz) {
         telemetry_acc += settings.telemetry_hz;
         if (telemetry_acc >= settings.tick_hz) {
             telemetry_acc -= settings.tick_hz;
-            if (in_request)
+            if (in_request || report_held())
                 report_telemetry_held();
             else
                 report_telemetry();
@@ -178,7 +179,6 @@ void core_rx(const uint8_t *data, size_t len, uint32_t now_us)
     planner_prepare();
     yield_allow(-1);
     in_request = 0;
-    report_release_held();
 }
 
 void core_rx_discard(void)
@@ -193,7 +193,12 @@ void core_note_rx_lost(uint16_t frames)
 
 size_t core_tx(uint8_t *buf, size_t max)
 {
-    return txbuf_take(buf, max);
+    size_t n = txbuf_take(buf, max);
+    /* held telemetry follows once the buffer (the reply) is out, a frame at a
+     * time while the caller has room (on the board: one a call) */
+    while (n < max && !in_request && report_release_one())
+        n += txbuf_take(buf + n, max - n);
+    return n;
 }
 
 void core_note_overrun(void)

@@ -42,7 +42,9 @@ void core_rx_discard(void);
  * (STATS.rx_overflow; 0 when the board never loses any). */
 void core_note_rx_lost(uint16_t frames);
 
-/* Take up to max bytes queued for the host; returns how many were copied. */
+/* Take up to max bytes queued for the host; returns how many were copied.
+ * Telemetry held while the board worked on a request is queued here, a
+ * frame a call, once everything before it is taken. */
 size_t core_tx(uint8_t *buf, size_t max);
 
 /* Control period in microseconds (changes only through parameters). */

@@ -233,14 +233,21 @@ void report_telemetry_held(void)
         txbuf_skip();
 }
 
-void report_release_held(void)
+uint8_t report_held(void)
 {
-    for (uint8_t i = 0; i < held_count; i++) {
-        uint8_t *p = txbuf_begin(TELEMETRY_LEN, TELEMETRY_KEEP_FREE);
-        if (p) {
-            memcpy(p, held[i], TELEMETRY_LEN);
-            txbuf_commit(MSG_TELEMETRY, TELEMETRY_LEN);
-        }
+    return held_count;
+}
+
+uint8_t report_release_one(void)
+{
+    if (held_count == 0)
+        return 0;
+    uint8_t *p = txbuf_begin(TELEMETRY_LEN, TELEMETRY_KEEP_FREE);
+    if (p) {
+        memcpy(p, held[0], TELEMETRY_LEN);
+        txbuf_commit(MSG_TELEMETRY, TELEMETRY_LEN);
     }
-    held_count = 0;
+    held_count--;
+    memmove(held[0], held[1], (size_t)held_count * TELEMETRY_LEN);
+    return 1;
 }

@@ -41,13 +41,17 @@ void report_event(uint8_t kind, uint16_t detail);
 /* One telemetry frame from core_state (dropped when the buffer lacks room
  * for it and one reply). */
 void report_telemetry(void);
-/* While the board works on a request (a tick run in its yields): the frame
- * is packed now, from this tick, and held; report_release_held queues the
- * held frames after the reply. Beyond REPORT_HELD_FRAMES one is dropped
- * (its seq skipped, counted in tx_dropped). report_init forgets them. */
+/* While the board works on a request (a tick run in its yields), and until
+ * the frames held then are sent: the frame is packed now, from this tick,
+ * and held. report_release_one seals the oldest held frame into the send
+ * buffer (1 if there was one); the core does so once the reply is out of
+ * the buffer, one a call, so no long stretch goes to it. Beyond
+ * REPORT_HELD_FRAMES one is dropped (its seq skipped, counted in
+ * tx_dropped). report_init forgets them. */
 #define REPORT_HELD_FRAMES 3
 void report_telemetry_held(void);
-void report_release_held(void);
+uint8_t report_held(void);
+uint8_t report_release_one(void);
 void report_init(void);
 /* TELEMETRY's payload at p (PROTO_FIX_TELEMETRY + PROTO_PJ_TELEMETRY *
  * CORE_JOINTS bytes): wire codes from the tick's integers. */
