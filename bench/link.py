@@ -38,6 +38,7 @@ LATENCY_REQUESTS = 120
 # telemetry rate; a shorter 3-joint run at TELEMETRY_HZ shows the line 80 % full
 MOVE_ROUNDS = {3: 40, 5: 10}
 MOVE_ROUNDS_FULL_LINE = 10
+DEFAULT_RATES = {3: "tick 200 Hz, telemetry 100 Hz", 5: "tick and telemetry 100 Hz: every tick sends a frame"}
 HEARTBEAT = 0.04          # wall s
 # simulated ms: simavr at speed 0 ran 6x real time here, where the board's 0.5 s is 80 ms of wall clock
 # and a busy host's heartbeat missed it once in a 10-minute run (HOST_SILENT); no figure is about silence
@@ -358,8 +359,10 @@ def run_group(ctx: dict, sim_s: float = SIM_S) -> dict[str, Result]:
                    f"(every byte with its CPU cycle): from the cycle the request's closing delimiter enters "
                    f"UART0 to the cycle the reply's first byte is written to UDR0, telemetry at "
                    f"{TELEMETRY_HZ} Hz for the requests of the spline reaches (a reply can wait behind the "
-                   f"telemetry frame on the wire); the MOVE runs at the default rates (tick 200 Hz, telemetry "
-                   f"100 Hz), and once more from rest at {TELEMETRY_HZ} Hz.")
+                   f"telemetry frame on the wire); the MOVE runs at the default rates (3 joints: "
+                   f"{DEFAULT_RATES[3]}; 5: {DEFAULT_RATES[5]}), and once more from rest at {TELEMETRY_HZ} Hz. "
+                   f"The host sends each MOVE from rest when telemetry shows the arm idle, so it tends to "
+                   f"arrive just after a frame: tests/test_avr_latency.py bounds the worst phase.")
     extra = ""
     if th["faults"] or th["refusals"]:
         extra = f"; {len(th['faults'])} motions ended in FAULT, {len(th['refusals'])} refused"
@@ -392,7 +395,7 @@ def run_group(ctx: dict, sim_s: float = SIM_S) -> dict[str, Result]:
         if mv.get("MOVE_rest"):
             res[f"link_move_rest_j{joints}_worst"] = Result(
                 max(t for t, _ in mv["MOVE_rest"]), f"{_move_how(mv['MOVE_rest'])}: shortest moves between poses "
-                f"30-70 % of each joint's range, the default rates (tick 200 Hz, telemetry 100 Hz)", detail=mv)
+                f"30-70 % of each joint's range, the default rates ({DEFAULT_RATES[joints]})", detail=mv)
         if joints == 3:
             for kind in ("onward", "reversing"):
                 v = mv.get(f"MOVE_{kind}")

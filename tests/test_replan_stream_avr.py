@@ -177,10 +177,12 @@ def test_streamed_hand_replans_follow_the_minimum_jerk_curve_on_the_firmware():
         wait_board(lk, at_rest + rest_window)
 
     # the board ran the host's plans: the reference at every frame, within the telemetry's rounding
-    bounds = [s[0] for s in switches[1:]] + [t_end + 1]
+    bounds = [s[0] for s in switches[1:]] + [t_end + period]   # the frame at t_end rounds onto the grid
     # a frame's t_us is micros() when its tick started, late by up to the stretch a request ran
-    # before yielding; the reference is the plan at the tick's own instant, on the period grid
-    phase = float(np.median([r[0] % period for r in rows]))
+    # before yielding; the reference is the plan at the tick's own instant, on the period grid, whose
+    # phase is the circular mean of the stamps' (a plain median splits stamps that straddle 0 mod period)
+    turns = np.exp(2j * np.pi * np.array([r[0] % period for r in rows]) / period)
+    phase = float(np.angle(turns.mean()) % (2 * np.pi) / (2 * np.pi) * period)
 
     def on_grid(t):
         return int(round((t - phase) / period) * period + phase)
