@@ -21,8 +21,8 @@ import checks  # noqa: E402
 pytestmark = pytest.mark.avr
 TARGET = {3: 8000, 5: 12000}   # issue 18: a smooth stop built, any path
 ONE_FAST_PERIOD = 16000        # cycles: one period of a 1 kHz tick at 16 MHz
-# issue 18: request to ACK while moving <= 10 ms at 16 MHz, worst over the set; the ticks in the yields (one
-# or two at 200 Hz, 12,000 to 18,000 cycles each) and the link's own work come on top of the planning's
+# issue 18: request to ACK while moving <= 10 ms; the ticks run in the MOVE's yields and the line's
+# time come on top of the planning's own cycles, which this budget bounds
 MOVE_IN_MOTION_BUDGET = 64_000   # cycles: 4 ms
 
 
